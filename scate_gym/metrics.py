@@ -1,0 +1,132 @@
+"""Per-episode navigation metrics, computed from what the env reports in ``info``.
+
+Use :class:`EpisodeLog` to record an episode step by step and :func:`summarize` to score it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+__all__ = ["EpisodeLog", "EpisodeMetrics", "summarize"]
+
+
+@dataclass
+class EpisodeLog:
+    """Everything :func:`summarize` needs, appended once per control step."""
+
+    start_xy_m: tuple[float, float]
+    goal_xy_m: tuple[float, float]
+    control_period_s: float
+    top_speed_mps: float
+    static_wheel_load_n: float
+    positions_m: list[np.ndarray] = field(default_factory=list)
+    rpy_rad: list[np.ndarray] = field(default_factory=list)
+    wheel_force_mean_n: list[np.ndarray] = field(default_factory=list)
+    wheel_force_peak_n: list[np.ndarray] = field(default_factory=list)
+    chassis_strike: list[bool] = field(default_factory=list)
+    rewards: list[float] = field(default_factory=list)
+    outcome: str = "running"
+
+    @classmethod
+    def start(cls, env: Any, info: dict[str, Any]) -> EpisodeLog:
+        """A log for an :class:`~scate_gym.env.OffRoadEnv` right after ``reset`` returned ``info``."""
+        base = env.unwrapped
+        terrain = base.terrain
+        log = cls(
+            start_xy_m=(float(info["position_m"][0]), float(info["position_m"][1])),
+            goal_xy_m=(terrain.goal.x_m, terrain.goal.y_m),
+            control_period_s=1.0 / base.config.control_hz,
+            top_speed_mps=base.vehicle.top_speed_mps,
+            static_wheel_load_n=base.vehicle.static_wheel_load_n,
+        )
+        log.positions_m.append(np.asarray(info["position_m"], dtype=np.float64))
+        return log
+
+    def record(self, reward: float, info: dict[str, Any]) -> None:
+        """Append one step's ``info`` (from ``env.step``)."""
+        self.positions_m.append(np.asarray(info["position_m"], dtype=np.float64))
+        self.rpy_rad.append(np.asarray(info["rpy_rad"], dtype=np.float64))
+        self.wheel_force_mean_n.append(np.asarray(info["wheel_force_mean_n"], dtype=np.float64))
+        self.wheel_force_peak_n.append(np.asarray(info["wheel_force_peak_n"], dtype=np.float64))
+        self.chassis_strike.append(bool(info["chassis_strike"]))
+        self.rewards.append(float(reward))
+        self.outcome = str(info["outcome"])
+
+
+@dataclass(frozen=True)
+class EpisodeMetrics:
+    """Scores of one episode. Angles in degrees, forces relative to the static wheel load."""
+
+    outcome: str
+    success: bool
+    steps: int
+    time_s: float
+    """Episode duration [s]."""
+    time_to_goal_s: float | None
+    """Duration when the goal was reached, else ``None`` [s]."""
+    path_length_m: float
+    straight_line_m: float
+    """Start-to-goal distance [m]."""
+    path_ratio: float
+    """Path length over straight-line distance."""
+    mean_abs_roll_deg: float
+    max_abs_roll_deg: float
+    mean_abs_pitch_deg: float
+    max_abs_pitch_deg: float
+    mean_wheel_force_rel: float
+    """Mean over steps and wheels of the period-mean vertical force / static wheel load."""
+    peak_wheel_force_rel: float
+    """Largest sub-step vertical wheel force / static wheel load."""
+    chassis_strikes: int
+    """Control steps in which the underbody touched the terrain."""
+    total_reward: float
+    barn_score: float
+    """BARN-style score ``success * OT / clip(AT, 2 OT, 8 OT)`` with ``OT`` = straight-line
+    distance / top speed and ``AT`` the time taken."""
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def summarize(log: EpisodeLog) -> EpisodeMetrics:
+    """Score one recorded episode."""
+    steps = len(log.rewards)
+    pos = np.asarray(log.positions_m)
+    path = float(np.linalg.norm(np.diff(pos[:, :2], axis=0), axis=1).sum()) if steps else 0.0
+    straight = math.dist(log.start_xy_m, log.goal_xy_m)
+    time_s = steps * log.control_period_s
+    success = log.outcome == "success"
+    if steps:
+        rpy = np.degrees(np.abs(np.asarray(log.rpy_rad)))
+        mean_f = float(np.mean(log.wheel_force_mean_n)) / log.static_wheel_load_n
+        peak_f = float(np.max(log.wheel_force_peak_n)) / log.static_wheel_load_n
+    else:
+        rpy = np.zeros((1, 3))
+        mean_f = peak_f = 0.0
+    optimal = straight / log.top_speed_mps
+    barn = 0.0
+    if success and optimal > 0:
+        barn = optimal / float(np.clip(time_s, 2.0 * optimal, 8.0 * optimal))
+    return EpisodeMetrics(
+        outcome=log.outcome,
+        success=success,
+        steps=steps,
+        time_s=time_s,
+        time_to_goal_s=time_s if success else None,
+        path_length_m=path,
+        straight_line_m=straight,
+        path_ratio=path / straight if straight > 0 else 0.0,
+        mean_abs_roll_deg=float(rpy[:, 0].mean()),
+        max_abs_roll_deg=float(rpy[:, 0].max()),
+        mean_abs_pitch_deg=float(rpy[:, 1].mean()),
+        max_abs_pitch_deg=float(rpy[:, 1].max()),
+        mean_wheel_force_rel=mean_f,
+        peak_wheel_force_rel=peak_f,
+        chassis_strikes=int(sum(log.chassis_strike)),
+        total_reward=float(sum(log.rewards)),
+        barn_score=barn,
+    )
