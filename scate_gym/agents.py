@@ -44,9 +44,7 @@ class PurePursuitAgent:
     @classmethod
     def for_vehicle(cls, vehicle: Any, **kwargs: Any) -> PurePursuitAgent:
         """An agent with the wheelbase and steering limit of a :class:`VehicleSpec`."""
-        return cls(
-            wheelbase_m=vehicle.wheelbase_m, max_steer_deg=vehicle.max_steer_deg, **kwargs
-        )
+        return cls(wheelbase_m=vehicle.wheelbase_m, max_steer_deg=vehicle.max_steer_deg, **kwargs)
 
     def reset(self) -> None:
         """Nothing to forget between episodes."""

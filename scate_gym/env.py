@@ -173,7 +173,9 @@ class OffRoadEnv(gym.Env):
         options = dict(options or {})
         unknown = sorted(set(options) - {"terrain_seed"})
         if unknown:
-            raise ValueError(f"unknown reset option(s) {unknown}; valid options are ['terrain_seed']")
+            raise ValueError(
+                f"unknown reset option(s) {unknown}; valid options are ['terrain_seed']"
+            )
         terrain = self._terrain_for(options)
         if self.world is None or terrain is not self.terrain:
             if self.world is not None:

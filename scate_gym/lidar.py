@@ -58,7 +58,9 @@ class LidarConfig:
             )
         lo, hi = self.vertical_fov_deg
         if not -90.0 <= lo <= hi <= 90.0:
-            raise ValueError(f"vertical_fov_deg must satisfy -90 <= low <= high <= 90, got {lo, hi}")
+            raise ValueError(
+                f"vertical_fov_deg must satisfy -90 <= low <= high <= 90, got {lo, hi}"
+            )
         if not 0.0 <= self.min_range_m < self.max_range_m:
             raise ValueError(
                 f"need 0 <= min_range_m < max_range_m, got {self.min_range_m}, {self.max_range_m}"
@@ -95,7 +97,9 @@ def make_lidar_config(lidar: str | LidarConfig | dict | None) -> LidarConfig:
         return lidar
     if isinstance(lidar, str):
         if lidar not in LIDAR_PRESETS:
-            raise ValueError(f"unknown lidar preset {lidar!r}; valid presets are {sorted(LIDAR_PRESETS)}")
+            raise ValueError(
+                f"unknown lidar preset {lidar!r}; valid presets are {sorted(LIDAR_PRESETS)}"
+            )
         return LIDAR_PRESETS[lidar]
     if isinstance(lidar, dict):
         return from_dict(LidarConfig, lidar, where="lidar")
@@ -179,6 +183,7 @@ class Lidar:
         ends = origin_m + dirs_world * cfg.max_range_m
         n = len(dirs_world)
         body = np.full(n, -1, dtype=np.int64)
+        link = np.full(n, -1, dtype=np.int64)
         frac = np.ones(n)
         pos = np.zeros((n, 3))
         client = world.client
@@ -193,6 +198,7 @@ class Lidar:
             if len(results) != hi - lo:  # pragma: no cover - PyBullet's batch limit
                 raise RuntimeError(f"rayTestBatch answered {len(results)} of {hi - lo} rays")
             body[lo:hi] = [r[0] for r in results]
+            link[lo:hi] = [r[1] for r in results]
             frac[lo:hi] = [r[2] for r in results]
             pos[lo:hi] = [r[3] for r in results]
         hit = body >= 0
@@ -207,7 +213,12 @@ class Lidar:
             semantic[terrain_hit] = world.terrain.class_at(pos[terrain_hit, 0], pos[terrain_hit, 1])
         obstacle_hit = hit & ~terrain_hit
         if obstacle_hit.any():
-            semantic[obstacle_hit] = world.obstacle_class_lut[body[obstacle_hit]]
+            lut = world.obstacle_class_lut
+            b, k = body[obstacle_hit], link[obstacle_hit]
+            valid = (b < len(lut)) & (k >= 0)
+            cls = np.full(len(b), NO_HIT, np.int8)
+            cls[valid] = lut[b[valid], k[valid]]
+            semantic[obstacle_hit] = cls
         pts_sensor = np.where(hit[:, None], self.directions_sensor * rng_m[:, None], 0.0)
         pts_world = np.where(hit[:, None], origin_m + dirs_world * rng_m[:, None], 0.0)
         return LidarScan(

@@ -33,7 +33,7 @@ class EpisodeLog:
 
     @classmethod
     def start(cls, env: Any, info: dict[str, Any]) -> EpisodeLog:
-        """A log for an :class:`~scate_gym.env.OffRoadEnv` right after ``reset`` returned ``info``."""
+        """A log for an :class:`~scate_gym.env.OffRoadEnv` just after ``reset`` gave ``info``."""
         base = env.unwrapped
         terrain = base.terrain
         log = cls(

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from enum import IntEnum
 
-__all__ = ["SemanticClass", "NO_HIT", "TRAVERSABLE_CLASSES", "OBSTACLE_CLASSES"]
+__all__ = ["NO_HIT", "OBSTACLE_CLASSES", "TRAVERSABLE_CLASSES", "SemanticClass"]
 
 
 class SemanticClass(IntEnum):

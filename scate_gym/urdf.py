@@ -65,7 +65,9 @@ def vehicle_urdf(spec: VehicleSpec) -> str:
     compression, extension = spec.suspension_travel_m
     steer_limit = math.radians(spec.max_steer_deg) * _STEER_LIMIT_FACTOR
     m_u = spec.wheel_mass_kg
-    for i, (name, (x, y, z)) in enumerate(zip(spec.wheel_names, spec.wheel_positions_m)):
+    for i, (name, (x, y, z)) in enumerate(
+        zip(spec.wheel_names, spec.wheel_positions_m, strict=True)
+    ):
         axle = i // 2
         m_hub, m_kn, m_wh = m_u * _HUB_FRACTION, m_u * _KNUCKLE_FRACTION, m_u * _WHEEL_FRACTION
         small = 0.3 * r
@@ -97,7 +99,9 @@ def vehicle_urdf(spec: VehicleSpec) -> str:
         if spec.wheel_collision == "sphere":
             collision = f'<collision><geometry><sphere radius="{r:g}"/></geometry></collision>'
         else:
-            collision = f'<collision><origin xyz="0 0 0" rpy="{math.pi / 2:.9f} 0 0"/>{cyl}</collision>'
+            collision = (
+                f'<collision><origin xyz="0 0 0" rpy="{math.pi / 2:.9f} 0 0"/>{cyl}</collision>'
+            )
         parts += [
             f'<link name="{name}_wheel">{_inertial(m_wh, (side, spin, side))}'
             f'<visual><origin xyz="0 0 0" rpy="{math.pi / 2:.9f} 0 0"/>{cyl}'

@@ -1,9 +1,10 @@
-"""Vehicle specifications: one frozen dataclass per vehicle, loaded strictly from ``vehicles/*.toml``.
+"""Vehicle specifications: one frozen dataclass per vehicle, strictly loaded from TOML.
 
 Frames: the chassis frame has x forward, y left, z up, with its origin at the centre of the
 chassis box. Axle positions are x offsets in that frame. At static equilibrium on flat ground the
-chassis bottom sits ``ground_clearance_m`` above the ground and every wheel centre ``wheel_radius_m``
-above it; the suspension generator places each spring so that this is its rest position.
+chassis bottom sits ``ground_clearance_m`` above the ground and every wheel centre
+``wheel_radius_m`` above it; the URDF generator places each spring so that this is its rest
+position.
 """
 
 from __future__ import annotations
@@ -127,7 +128,9 @@ class VehicleSpec:
                     f"got {idx}"
                 )
         if any(t <= 0 for t in self.suspension_travel_m):
-            raise ValueError(f"suspension_travel_m must be positive, got {self.suspension_travel_m}")
+            raise ValueError(
+                f"suspension_travel_m must be positive, got {self.suspension_travel_m}"
+            )
         if self.sprung_mass_kg <= 0:
             raise ValueError("wheel_mass_kg * number of wheels must be below mass_kg")
 

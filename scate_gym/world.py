@@ -34,6 +34,8 @@ OBSTACLE_GROUP = 0b0010
 CHASSIS_GROUP = 0b0100
 TYRE_GROUP = 0b1000
 ENV_GROUP = TERRAIN_GROUP | OBSTACLE_GROUP
+RAY_QUERY_GROUP = 0b0001  # Bullet's DefaultFilter: ray queries carry it, targets must accept it
+_LINKS_PER_BODY = 120  # PyBullet multibodies hold at most 127 links
 
 
 @dataclass(frozen=True)
@@ -175,16 +177,36 @@ class World:
             deterministicOverlappingPairs=1,
         )
         c.setGravity(0.0, 0.0, -GRAVITY_MPS2)
-        self.terrain_body = self._build_terrain(terrain)
-        self.obstacle_class: dict[int, int] = {}
-        for obstacle in terrain.obstacles:
-            body = self._build_obstacle(obstacle)
-            self.obstacle_class[body] = obstacle.semantic_class
-        self.obstacle_class_lut = np.full(max(self.obstacle_class, default=0) + 1, NO_HIT, np.int8)
-        """Semantic class indexed by PyBullet body id (``NO_HIT`` for non-obstacles)."""
-        for body, cls in self.obstacle_class.items():
-            self.obstacle_class_lut[body] = cls
+        # The height field goes in last: after every body creation a DIRECT client fetches the
+        # serialised world, which costs ~17 ms per body once a large height field is in it.
+        self.obstacle_bodies = self._build_obstacles(terrain.obstacles)
+        self.obstacle_class_lut = np.full(
+            (self._max_body_id() + 2, _LINKS_PER_BODY), NO_HIT, np.int8
+        )
+        """(bodies, links) semantic class of obstacle ``[body, link]``; ``NO_HIT`` elsewhere."""
+        for i, ob in enumerate(terrain.obstacles):
+            body, link = self.obstacle_bodies[i // _LINKS_PER_BODY], i % _LINKS_PER_BODY
+            self.obstacle_class_lut[body, link] = ob.semantic_class
         self.vehicle_body = self._build_vehicle(vehicle)
+        self.terrain_body = self._build_terrain(terrain)
+        # Static obstacles never need contacts with the static ground. (Group masks do not keep
+        # fixed multibody links apart from the height field; explicit pair filters do.)
+        for i in range(len(terrain.obstacles)):
+            body, link = self.obstacle_bodies[i // _LINKS_PER_BODY], i % _LINKS_PER_BODY
+            self.client.setCollisionFilterPair(body, self.terrain_body, link, -1, 0)
+        # Obstacle footprints for tyre overlap: tyres collide with the ground only, so a wheel
+        # driving into a low rock or a bush is found geometrically.
+        obs = terrain.obstacles
+        self._obstacle_xy = np.array([ob.position_m[:2] for ob in obs]).reshape(-1, 2)
+        self._obstacle_reach = np.array([ob.footprint_radius_m for ob in obs])
+        self._obstacle_reach += 0.5 * vehicle.wheel_width_m
+        half_height = np.array(
+            [0.5 * ob.size_m[2] if ob.kind == "cylinder" else ob.size_m[2] for ob in obs]
+        )
+        centre_z = np.array([ob.position_m[2] for ob in obs])
+        self._obstacle_top = centre_z + half_height
+        self._obstacle_bottom = centre_z - half_height - 2.0 * vehicle.wheel_radius_m
+        self._obstacle_classes = np.array([ob.semantic_class for ob in obs], dtype=np.int64)
         self.time_s = 0.0
         self._steer = 0.0
         self._state: VehicleState | None = None
@@ -212,27 +234,64 @@ class World:
         ]
         body = c.createMultiBody(0, shape, -1, centre, [0, 0, 0, 1])
         c.changeDynamics(body, -1, lateralFriction=terrain.friction, restitution=0.0)
-        c.setCollisionFilterGroupMask(body, -1, TERRAIN_GROUP, CHASSIS_GROUP | TYRE_GROUP)
+        c.setCollisionFilterGroupMask(
+            body, -1, TERRAIN_GROUP, CHASSIS_GROUP | TYRE_GROUP | RAY_QUERY_GROUP
+        )
         return body
 
-    def _build_obstacle(self, ob: Obstacle) -> int:
+    def _obstacle_shape(self, ob: Obstacle) -> int:
         c = self.client
         sx, sy, sz = ob.size_m
         if ob.kind == "cylinder":
-            shape = c.createCollisionShape(p.GEOM_CYLINDER, radius=sx, height=sz)
-        elif ob.kind == "sphere":
-            shape = c.createCollisionShape(p.GEOM_SPHERE, radius=sx)
-        elif ob.kind == "box":
-            shape = c.createCollisionShape(p.GEOM_BOX, halfExtents=[sx, sy, sz])
-        elif ob.kind == "ellipsoid":
-            shape = c.createCollisionShape(p.GEOM_MESH, vertices=_ellipsoid_vertices(sx, sy, sz))
-        else:  # pragma: no cover - Obstacle validates its kind
-            raise ValueError(f"unknown obstacle kind {ob.kind!r}")
-        orientation = [0.0, 0.0, math.sin(0.5 * ob.yaw_rad), math.cos(0.5 * ob.yaw_rad)]
-        body = c.createMultiBody(0, shape, -1, list(ob.position_m), orientation)
-        c.changeDynamics(body, -1, lateralFriction=0.8, restitution=0.0)
-        c.setCollisionFilterGroupMask(body, -1, OBSTACLE_GROUP, CHASSIS_GROUP)
-        return body
+            return c.createCollisionShape(p.GEOM_CYLINDER, radius=sx, height=sz)
+        if ob.kind == "sphere":
+            return c.createCollisionShape(p.GEOM_SPHERE, radius=sx)
+        if ob.kind == "box":
+            return c.createCollisionShape(p.GEOM_BOX, halfExtents=[sx, sy, sz])
+        if ob.kind == "ellipsoid":
+            return c.createCollisionShape(p.GEOM_MESH, vertices=_ellipsoid_vertices(sx, sy, sz))
+        raise ValueError(  # pragma: no cover - Obstacle's type admits only these
+            f"unknown obstacle kind {ob.kind!r}; valid kinds are cylinder, sphere, box, ellipsoid"
+        )
+
+    def _build_obstacles(self, obstacles: tuple[Obstacle, ...]) -> list[int]:
+        """Static multibodies whose fixed links are the obstacles, ``_LINKS_PER_BODY`` a body
+        (one body per obstacle would cost a world serialisation each)."""
+        c = self.client
+        bodies = []
+        for lo in range(0, len(obstacles), _LINKS_PER_BODY):
+            chunk = obstacles[lo : lo + _LINKS_PER_BODY]
+            n = len(chunk)
+            body = c.createMultiBody(
+                0,
+                -1,
+                -1,
+                [0, 0, 0],
+                [0, 0, 0, 1],
+                linkMasses=[0.0] * n,
+                linkCollisionShapeIndices=[self._obstacle_shape(ob) for ob in chunk],
+                linkVisualShapeIndices=[-1] * n,
+                linkPositions=[list(ob.position_m) for ob in chunk],
+                linkOrientations=[
+                    [0.0, 0.0, math.sin(0.5 * ob.yaw_rad), math.cos(0.5 * ob.yaw_rad)]
+                    for ob in chunk
+                ],
+                linkInertialFramePositions=[[0.0, 0.0, 0.0]] * n,
+                linkInertialFrameOrientations=[[0.0, 0.0, 0.0, 1.0]] * n,
+                linkParentIndices=[0] * n,
+                linkJointTypes=[p.JOINT_FIXED] * n,
+                linkJointAxis=[[0.0, 0.0, 1.0]] * n,
+            )
+            for link in range(n):
+                c.changeDynamics(body, link, lateralFriction=0.8, restitution=0.0)
+                c.setCollisionFilterGroupMask(
+                    body, link, OBSTACLE_GROUP, CHASSIS_GROUP | RAY_QUERY_GROUP
+                )
+            bodies.append(body)
+        return bodies
+
+    def _max_body_id(self) -> int:
+        return max(self.obstacle_bodies, default=0)
 
     def _build_vehicle(self, spec: VehicleSpec) -> int:
         c = self.client
@@ -255,7 +314,9 @@ class World:
         self.wheel_links = [LINKS_PER_WHEEL * i + 2 for i in range(n)]
         self._wheel_of_link = {link: i for i, link in enumerate(self.wheel_links)}
         names = [c.getJointInfo(body, j)[1].decode() for j in range(c.getNumJoints(body))]
-        expected = [f"{w}_{part}" for w in spec.wheel_names for part in ("suspension", "steer", "spin")]
+        expected = [
+            f"{w}_{part}" for w in spec.wheel_names for part in ("suspension", "steer", "spin")
+        ]
         if names != expected:  # pragma: no cover - guards the URDF generator's layout
             raise RuntimeError(f"unexpected joint layout {names}")
         # Suspension: no motor, forces applied explicitly every sub-step.
@@ -398,7 +459,8 @@ class World:
         preload = spec.spring_preload_n
         joints = self.suspension_joints
         terrain = self.terrain_body
-        obstacle_class = self.obstacle_class
+        obstacle_lut = self.obstacle_class_lut
+        n_lut = len(obstacle_lut)
         wheel_of_link = self._wheel_of_link
         force_sum = np.zeros(n)
         force_peak = np.zeros(n)
@@ -427,8 +489,8 @@ class World:
                     fz = cp[9] * cp[7][2] + cp[10] * cp[11][2] + cp[12] * cp[13][2]
                     step_force[wheel] += fz
                     point_sum[wheel] += fz * np.asarray(cp[6])
-                elif other in obstacle_class:
-                    collision_class = obstacle_class[other]
+                elif other < n_lut and obstacle_lut[other, max(cp[4], 0)] != NO_HIT:
+                    collision_class = int(obstacle_lut[other, max(cp[4], 0)])
             force_sum += step_force
             filtered += alpha * (step_force - filtered)
             np.maximum(force_peak, filtered, out=force_peak)
@@ -477,6 +539,8 @@ class World:
         safe = np.where(in_contact, force_sum, 1.0)[:, None]
         contact[:] = np.where(in_contact[:, None], point_sum / safe, below)
         susp = np.array([s[0] for s in c.getJointStates(body, self.suspension_joints)])
+        if collision_class == NO_HIT and len(self._obstacle_xy):
+            collision_class = self._tyre_overlap(below)
         return VehicleState(
             time_s=self.time_s,
             position_m=pos,
@@ -499,6 +563,16 @@ class World:
             obstacle_collision=collision_class != NO_HIT,
             collision_class=int(collision_class),
         )
+
+    def _tyre_overlap(self, wheel_bottoms: np.ndarray) -> int:
+        """Class of an obstacle whose footprint a tyre (bottom points (n, 3)) has entered, or
+        ``NO_HIT``."""
+        d = np.linalg.norm(wheel_bottoms[:, None, :2] - self._obstacle_xy[None], axis=-1)
+        z = wheel_bottoms[:, None, 2]
+        hit = (d < self._obstacle_reach) & (z < self._obstacle_top) & (z > self._obstacle_bottom)
+        if not hit.any():
+            return NO_HIT
+        return int(self._obstacle_classes[np.argwhere(hit)[0, 1]])
 
     def body_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """Current chassis position (3,) [m] and rotation matrix (3, 3) body-to-world."""

@@ -15,8 +15,8 @@ def make_terrain(
     *,
     size_m: tuple[float, float] = (40.0, 12.0),
     obstacles: tuple[Obstacle, ...] = (),
-    start: Pose2D = Pose2D(-15.0, 0.0, 0.0),
-    goal: Pose2D = Pose2D(15.0, 0.0, 0.0),
+    start: Pose2D | None = None,
+    goal: Pose2D | None = None,
     friction: float = 1.0,
     name: str = "test",
 ) -> Terrain:
@@ -34,8 +34,8 @@ def make_terrain(
         x_min_m=-(nx - 1) * CELL_M / 2,
         y_min_m=-(ny - 1) * CELL_M / 2,
         obstacles=obstacles,
-        start=start,
-        goal=goal,
+        start=start or Pose2D(-15.0, 0.0, 0.0),
+        goal=goal or Pose2D(15.0, 0.0, 0.0),
         goal_radius_m=2.0,
         friction=friction,
     )

@@ -63,7 +63,7 @@ def test_urdf_has_one_suspension_per_wheel_and_the_spec_mass(name: str) -> None:
 
 
 def test_unknown_vehicle_lists_valid_names() -> None:
-    with pytest.raises(ValueError, match="unknown vehicle 'tank'.*compact_car"):
+    with pytest.raises(ValueError, match=r"unknown vehicle 'tank'.*compact_car"):
         load_vehicle("tank")
 
 
@@ -89,7 +89,7 @@ def test_malformed_file_is_named(tmp_path: Path) -> None:
 def test_bad_value_is_named(tmp_path: Path) -> None:
     text = Path(load_vehicle.__globals__["data_dir"]("vehicles") / "suv.toml").read_text()
     path = _write(tmp_path, text.replace("mass_kg = 2000.0", "mass_kg = -5.0"))
-    with pytest.raises(ValueError, match="mass_kg must be a positive"):
+    with pytest.raises(ValueError, match=r"mass_kg must be a positive"):
         load_vehicle(path)
     path = _write(tmp_path, text.replace("mass_kg = 2000.0", 'mass_kg = "heavy"'))
     with pytest.raises(ValueError, match=r"mass_kg: expected a number"):
