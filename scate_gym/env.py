@@ -6,8 +6,9 @@ Observation (``Dict``, fixed shapes):
   ``N`` = rays per scan; ``mask`` ``(N,)`` int8 marks the valid rows (absent when ``lidar=None``).
 - ``state`` ``(12,)`` float32: body-frame velocity (3) [m/s], body-frame angular velocity (3)
   [rad/s], roll, pitch [rad], IMU specific force in the body frame (3) [m/s^2], steering angle
-  normalised to [-1, 1].
-- ``goal`` ``(2,)`` float32: goal position in the heading frame (x forward, y left, yaw only) [m].
+  normalised to [-1, 1]; clipped to ±60 m/s, ±60 rad/s, ±pi, ±500 m/s^2.
+- ``goal`` ``(2,)`` float32: goal position in the heading frame (x forward, y left, yaw only) [m],
+  clipped to ±1000 m.
 
 Action ``Box(-1, 1, (2,))``: throttle/brake, steering (positive left). Values outside the box are
 clipped; NaN or inf raise ``ValueError``.
@@ -59,6 +60,12 @@ OUTCOMES = (
 STATE_DIM = 12
 _MAX_SPEED_MPS = 60.0
 _MAX_RATE_RADPS = 60.0
+_MAX_ACCEL_MPS2 = 500.0
+_MAX_GOAL_M = 1000.0
+_STATE_HIGH = np.array(
+    [_MAX_SPEED_MPS] * 3 + [_MAX_RATE_RADPS] * 3 + [np.pi] * 2 + [_MAX_ACCEL_MPS2] * 3 + [1.0],
+    dtype=np.float32,
+)
 
 
 @dataclass(frozen=True)
@@ -140,8 +147,8 @@ class OffRoadEnv(gym.Env):
             bound = self.lidar_config.max_range_m + 10.0
             obs["points"] = spaces.Box(-bound, bound, (n, 3), np.float32)
             obs["mask"] = spaces.MultiBinary(n)
-        obs["state"] = spaces.Box(-np.inf, np.inf, (STATE_DIM,), np.float32)
-        obs["goal"] = spaces.Box(-np.inf, np.inf, (2,), np.float32)
+        obs["state"] = spaces.Box(-_STATE_HIGH, _STATE_HIGH, (STATE_DIM,), np.float32)
+        obs["goal"] = spaces.Box(-_MAX_GOAL_M, _MAX_GOAL_M, (2,), np.float32)
         self.observation_space = spaces.Dict(obs)
         self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.world: World | None = None
@@ -218,8 +225,8 @@ class OffRoadEnv(gym.Env):
         self._steps += 1
         cfg, rw = self.config, self.config.reward
         if not self._healthy(state):
-            obs = self._last_obs
-            assert obs is not None
+            assert self._last_obs is not None
+            obs = {key: value.copy() for key, value in self._last_obs.items()}
             terms = {"physics_diverged": rw.physics_diverged}
             info = self._info(state, None, "physics_diverged", terms)
             return obs, float(sum(terms.values())), True, False, info
@@ -297,16 +304,20 @@ class OffRoadEnv(gym.Env):
         d = self._goal - state.position_m[:2]
         cy, sy = math.cos(yaw), math.sin(yaw)
         goal = np.array([cy * d[0] + sy * d[1], -sy * d[0] + cy * d[1]], np.float32)
-        obs["state"] = np.concatenate(
-            [
-                state.body_velocity_mps,
-                state.body_angular_velocity_radps,
-                state.rpy_rad[:2],
-                state.imu_accel_mps2,
-                [state.steer_angle_rad / math.radians(self.vehicle.max_steer_deg)],
-            ]
-        ).astype(np.float32)
-        obs["goal"] = goal
+        obs["state"] = np.clip(
+            np.concatenate(
+                [
+                    state.body_velocity_mps,
+                    state.body_angular_velocity_radps,
+                    state.rpy_rad[:2],
+                    state.imu_accel_mps2,
+                    [state.steer_angle_rad / math.radians(self.vehicle.max_steer_deg)],
+                ]
+            ).astype(np.float32),
+            -_STATE_HIGH,
+            _STATE_HIGH,
+        )
+        obs["goal"] = np.clip(goal, -_MAX_GOAL_M, _MAX_GOAL_M)
         return obs, extra
 
     def _info(

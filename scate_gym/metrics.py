@@ -23,6 +23,7 @@ class EpisodeLog:
     control_period_s: float
     top_speed_mps: float
     static_wheel_load_n: float
+    goal_radius_m: float = 0.0
     positions_m: list[np.ndarray] = field(default_factory=list)
     rpy_rad: list[np.ndarray] = field(default_factory=list)
     wheel_force_mean_n: list[np.ndarray] = field(default_factory=list)
@@ -42,6 +43,7 @@ class EpisodeLog:
             control_period_s=1.0 / base.config.control_hz,
             top_speed_mps=base.vehicle.top_speed_mps,
             static_wheel_load_n=base.vehicle.static_wheel_load_n,
+            goal_radius_m=terrain.goal_radius_m,
         )
         log.positions_m.append(np.asarray(info["position_m"], dtype=np.float64))
         return log
@@ -70,7 +72,8 @@ class EpisodeMetrics:
     """Duration when the goal was reached, else ``None`` [s]."""
     path_length_m: float
     straight_line_m: float
-    """Start-to-goal distance [m]."""
+    """Shortest distance from the start to the goal region: start-goal distance less the goal
+    radius [m]."""
     path_ratio: float
     """Path length over straight-line distance."""
     mean_abs_roll_deg: float
@@ -97,7 +100,7 @@ def summarize(log: EpisodeLog) -> EpisodeMetrics:
     steps = len(log.rewards)
     pos = np.asarray(log.positions_m)
     path = float(np.linalg.norm(np.diff(pos[:, :2], axis=0), axis=1).sum()) if steps else 0.0
-    straight = math.dist(log.start_xy_m, log.goal_xy_m)
+    straight = max(math.dist(log.start_xy_m, log.goal_xy_m) - log.goal_radius_m, 0.0)
     time_s = steps * log.control_period_s
     success = log.outcome == "success"
     if steps:

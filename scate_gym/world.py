@@ -11,9 +11,12 @@ extension), with hard stops at the travel limits.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
+import sys
 import tempfile
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -166,7 +169,8 @@ class World:
         self.terrain = terrain
         self.spec = vehicle
         self.config = config or WorldConfig()
-        self.client = BulletClient(connection_mode=p.DIRECT)
+        with _native_stdout_silenced():  # PyBullet's C code prints "argv[0]=" on connect
+            self.client = BulletClient(connection_mode=p.DIRECT)
         self._closed = False
         self.substeps = self.config.physics_hz // self.config.control_hz
         self.dt_s = 1.0 / self.config.physics_hz
@@ -591,6 +595,25 @@ class World:
             self.close()
         except Exception:
             pass
+
+
+@contextlib.contextmanager
+def _native_stdout_silenced() -> Iterator[None]:
+    """Send file descriptor 1 to /dev/null for the duration (C-level prints included)."""
+    try:
+        saved = os.dup(1)
+    except OSError:  # pragma: no cover - no stdout at all
+        yield
+        return
+    sys.stdout.flush()
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
 
 
 def _euler_rates(roll: float, pitch: float, body_omega: np.ndarray) -> np.ndarray:
