@@ -1,0 +1,98 @@
+"""``scate-collect``: self-supervised PU data collection, and dataset statistics.
+
+Examples::
+
+    scate-collect --vehicle suv --scene train --out data/suv_train
+    scate-collect stats data/suv_train            # counts, forces, and data/suv_train/birds_eye.png
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from scate_gym.collect.dataset import DatasetError, PUDataset
+from scate_gym.collect.pipeline import CollectConfig, collect
+from scate_gym.collect.runner import RunConfig
+from scate_gym.collect.stats import dataset_stats, format_stats, plot_birds_eye
+
+__all__ = ["main"]
+
+
+def _collect_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="scate-collect",
+        description="Drive a vehicle over a scene and write a positive-unlabeled dataset "
+        "(resumable: rerun with the same arguments). 'scate-collect stats DIR' summarises one.",
+    )
+    ap.add_argument("--vehicle", required=True, help="vehicle name or TOML path")
+    ap.add_argument("--scene", required=True, help="scene name or TOML path")
+    ap.add_argument("--out", required=True, type=Path, help="dataset folder")
+    ap.add_argument("--runs", type=int, default=8, help="independent runs (default 8)")
+    ap.add_argument("--run-duration-s", type=float, default=60.0, help="sim seconds per run")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--lidar", default="os128", help="LiDAR preset (default os128)")
+    ap.add_argument("--scan-hz", type=float, default=2.0, help="scans fused per sim second")
+    ap.add_argument("--voxel-m", type=float, default=0.1, help="voxel size of the fused map")
+    ap.add_argument("--drift-m", type=float, default=0.0,
+                    help="SLAM-like translation drift, std after 1 m driven [m]")  # fmt: skip
+    ap.add_argument("--drift-deg", type=float, default=0.0,
+                    help="SLAM-like heading drift, std after 1 m driven [deg]")  # fmt: skip
+    ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    return ap
+
+
+def _stats_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="scate-collect stats", description="Dataset statistics")
+    ap.add_argument("folder", type=Path)
+    ap.add_argument("--png", type=Path, help="bird's-eye PNG (default FOLDER/birds_eye.png)")
+    ap.add_argument("--json", type=Path, help="also write the statistics as JSON")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    try:
+        if argv[:1] == ["stats"]:
+            args = _stats_parser().parse_args(argv[1:])
+            data = PUDataset(args.folder)
+            stats = dataset_stats(data)
+            print(format_stats(stats))
+            png = args.png or args.folder / "birds_eye.png"
+            plot_birds_eye(data, png)
+            print(f"wrote {png}")
+            if args.json:
+                args.json.write_text(json.dumps(stats, indent=2))
+            return 0
+        args = _collect_parser().parse_args(argv)
+        config = CollectConfig(
+            vehicle=args.vehicle,
+            scene=args.scene,
+            seed=args.seed,
+            runs=args.runs,
+            lidar=args.lidar,
+            run=RunConfig(
+                duration_s=args.run_duration_s,
+                scan_hz=args.scan_hz,
+                voxel_m=args.voxel_m,
+                drift_m_per_sqrt_m=args.drift_m,
+                drift_deg_per_sqrt_m=args.drift_deg,
+            ),
+        )
+        manifest = collect(config, args.out, progress=not args.quiet)
+    except (ValueError, DatasetError) as exc:
+        print(f"scate-collect: error: {exc}", file=sys.stderr)
+        return 2
+    c = manifest["counts"]
+    print(
+        f"{args.out}: {c['points']} points, {c['positives']} positive "
+        f"({100 * c['positives'] / max(c['points'], 1):.2f} %), {len(manifest['tiles'])} tiles, "
+        f"{c['sim_time_s']:.0f} sim s, episode ends: {c['events'] or 'none'}"
+    )
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

@@ -1,0 +1,198 @@
+"""One collection run: a fresh world, the explorer driving, scans fused, wheel tracks kept.
+
+A run is a pure function of (terrain, vehicle, config, run seed): it builds its own
+:class:`~scate_gym.world.World`, so runs are independent and a resumed collection reproduces
+an uninterrupted one exactly.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from scate_gym.collect.explorer import Explorer, ExplorerConfig
+from scate_gym.collect.mapping import PoseDrift, VoxelMap, merge_voxel_maps
+from scate_gym.lidar import Lidar, LidarConfig
+from scate_gym.semantics import NO_HIT
+from scate_gym.terrain import Terrain
+from scate_gym.vehicle import VehicleSpec
+from scate_gym.world import VehicleState, World, WorldConfig
+
+__all__ = ["RunConfig", "RunRecord", "collect_run"]
+
+_ROLLOVER_TILT_COS = math.cos(math.radians(70.0))
+_MAX_SPEED_MPS = 60.0
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """What one run does."""
+
+    duration_s: float = 60.0
+    """Simulated time per run [s]."""
+    scan_hz: float = 2.0
+    """LiDAR scans fused per simulated second [Hz]."""
+    voxel_m: float = 0.1
+    drift_m_per_sqrt_m: float = 0.0
+    drift_deg_per_sqrt_m: float = 0.0
+    control_hz: int = 10
+    explorer: ExplorerConfig = field(default_factory=ExplorerConfig)
+
+    def __post_init__(self) -> None:
+        if self.duration_s <= 0 or self.scan_hz <= 0 or self.voxel_m <= 0:
+            raise ValueError("duration_s, scan_hz and voxel_m must be > 0")
+        if self.scan_hz > self.control_hz:
+            raise ValueError(f"scan_hz ({self.scan_hz}) must not exceed control_hz")
+
+
+@dataclass
+class RunRecord:
+    """The outcome of one run. Per-step arrays have ``T`` rows (control steps), per-wheel ``W``.
+
+    ``segment`` numbers the episodes within the run: the explorer restarts after a rollover,
+    collision or leaving the map, and wheel tracks must not be joined across a restart.
+    """
+
+    voxels: VoxelMap
+    contact_xyz: np.ndarray
+    """(T, W, 3) float64 wheel contact points in the (drifted) map frame [m]."""
+    in_contact: np.ndarray
+    """(T, W) bool."""
+    force_mean_n: np.ndarray
+    """(T, W) period-mean vertical wheel force [N]."""
+    force_peak_n: np.ndarray
+    """(T, W) filtered peak vertical wheel force [N]."""
+    imu_peak_z_mps2: np.ndarray
+    """(T,) largest |vertical acceleration| in the period [m/s^2]."""
+    speed_mps: np.ndarray
+    """(T,) forward speed [m/s]."""
+    heading_rad: np.ndarray
+    """(T,) yaw in the map frame [rad]."""
+    chassis_strike: np.ndarray
+    """(T,) bool."""
+    segment: np.ndarray
+    """(T,) int32 episode number within the run."""
+    events: list[str]
+    """Why each episode but the last ended: rollover, collision, out_of_bounds,
+    physics_diverged."""
+    sim_time_s: float
+
+
+def _end_event(state: VehicleState, terrain: Terrain) -> str | None:
+    if not state.is_finite() or np.linalg.norm(state.linear_velocity_mps) > _MAX_SPEED_MPS:
+        return "physics_diverged"
+    if state.obstacle_collision:
+        return "collision"
+    x, y, w = state.orientation_xyzw[0], state.orientation_xyzw[1], state.orientation_xyzw[3]
+    up_z = 1.0 - 2.0 * (x * x + y * y)
+    if up_z < _ROLLOVER_TILT_COS:
+        return "rollover"
+    del w
+    if not bool(terrain.in_bounds(state.position_m[0], state.position_m[1], 1.0)):
+        return "out_of_bounds"
+    return None
+
+
+def collect_run(
+    terrain: Terrain,
+    vehicle: VehicleSpec,
+    lidar: LidarConfig,
+    config: RunConfig,
+    seed: np.random.SeedSequence,
+    *,
+    start_at_scene_start: bool,
+    progress: Callable[[float], None] | None = None,
+) -> RunRecord:
+    """Drive one run and return what it saw and felt.
+
+    Args:
+        seed: the run's seed; it alone decides start pose, targets, speeds, noise, drift.
+        start_at_scene_start: begin at the scene's start pose (else a random free pose).
+        progress: called with the simulated seconds of each control step.
+    """
+    explorer_seed, noise_seed, drift_seed = seed.spawn(3)
+    explorer = Explorer(terrain, vehicle, np.random.default_rng(explorer_seed), config.explorer)
+    noise_rng = np.random.default_rng(noise_seed)
+    drift = PoseDrift(
+        config.drift_m_per_sqrt_m, config.drift_deg_per_sqrt_m, np.random.default_rng(drift_seed)
+    )
+    sensor = Lidar(lidar)
+    world = World(terrain, vehicle, WorldConfig(control_hz=config.control_hz))
+    steps = round(config.duration_s * config.control_hz)
+    scan_every = max(1, round(config.control_hz / config.scan_hz))
+    dt = 1.0 / config.control_hz
+    n = vehicle.num_wheels
+    rec = {
+        "contact_xyz": np.zeros((steps, n, 3)),
+        "in_contact": np.zeros((steps, n), bool),
+        "force_mean_n": np.zeros((steps, n)),
+        "force_peak_n": np.zeros((steps, n)),
+        "imu_peak_z_mps2": np.zeros(steps),
+        "speed_mps": np.zeros(steps),
+        "heading_rad": np.zeros(steps),
+        "chassis_strike": np.zeros(steps, bool),
+        "segment": np.zeros(steps, np.int32),
+    }
+    maps: list[VoxelMap] = []
+    pending_pts: list[np.ndarray] = []
+    pending_cls: list[np.ndarray] = []
+    events: list[str] = []
+    try:
+        pose = terrain.start if start_at_scene_start else explorer.random_free_pose()
+        state = world.reset_vehicle(pose)
+        segment = 0
+        for t in range(steps):
+            yaw = float(state.rpy_rad[2])
+            action = explorer.act(
+                float(state.position_m[0]), float(state.position_m[1]), yaw, state.speed_mps, dt
+            )
+            before = state.position_m[:2].copy()
+            state = world.step(action)
+            drift.advance(float(np.linalg.norm(state.position_m[:2] - before)))
+            centre = state.position_m[:2]
+            rec["contact_xyz"][t] = drift.apply(state.wheel_contact_point_m, centre)
+            rec["in_contact"][t] = state.wheel_in_contact
+            rec["force_mean_n"][t] = state.wheel_force_mean_n
+            rec["force_peak_n"][t] = state.wheel_force_peak_n
+            rec["imu_peak_z_mps2"][t] = state.imu_accel_peak_z_mps2
+            rec["speed_mps"][t] = state.speed_mps
+            rec["heading_rad"][t] = math.remainder(state.rpy_rad[2] + drift.yaw, math.tau)
+            rec["chassis_strike"][t] = state.chassis_strike
+            rec["segment"][t] = segment
+            event = _end_event(state, terrain)
+            if event is None and t % scan_every == 0:
+                scan = sensor.scan(world, noise_rng)
+                keep = scan.hit & (scan.semantic != NO_HIT)
+                pending_pts.append(drift.apply(scan.points_world[keep], centre))
+                pending_cls.append(scan.semantic[keep])
+                if len(pending_pts) >= 16:
+                    maps.append(_flush(pending_pts, pending_cls, config.voxel_m))
+            if event is not None:
+                # Keep the record up to the event; drop the step's state from the tracks.
+                rec["in_contact"][t] = False
+                events.append(event)
+                explorer.reset()
+                state = world.reset_vehicle(explorer.random_free_pose())
+                segment += 1
+            if progress is not None:
+                progress(dt)
+    finally:
+        world.close()
+    if pending_pts:
+        maps.append(_flush(pending_pts, pending_cls, config.voxel_m))
+    return RunRecord(
+        voxels=merge_voxel_maps(maps),
+        events=events,
+        sim_time_s=steps * dt,
+        **rec,
+    )
+
+
+def _flush(points: list[np.ndarray], classes: list[np.ndarray], voxel_m: float) -> VoxelMap:
+    vm = VoxelMap.from_points(np.concatenate(points), np.concatenate(classes), voxel_m)
+    points.clear()
+    classes.clear()
+    return vm
