@@ -33,14 +33,16 @@ class ExplorerConfig:
 
     grid_cell_m: float = 0.5
     """Occupancy grid resolution [m]."""
-    obstacle_margin_m: float = 0.8
+    obstacle_margin_m: float = 1.0
     """Clearance kept from obstacle footprints beyond the vehicle's half width [m]."""
-    edge_margin_m: float = 4.0
+    edge_margin_m: float = 5.0
     """Clearance kept from the map edge [m]."""
     speed_range_mps: tuple[float, float] = (1.5, 7.0)
     """Cruise speed drawn per target, capped at the vehicle's top speed [m/s]."""
     lookahead_m: float = 3.0
     """Pure-pursuit lookahead distance [m]."""
+    max_lateral_accel_mps2: float = 2.0
+    """Cruise speed is capped so that the pursued arc stays below this [m/s^2]."""
     target_reached_m: float = 2.0
     stuck_time_s: float = 3.0
     """Below 0.3 m/s for this long: back up, then choose another target [s]."""
@@ -69,24 +71,39 @@ class OccupancyGrid:
         xs = x0 + (np.arange(nx) + 0.5) * cell_m
         ys = y0 + (np.arange(ny) + 0.5) * cell_m
         gx, gy = np.meshgrid(xs, ys)
-        free = (
-            (gx > x0 + edge_m) & (gx < x1 - edge_m) & (gy > y0 + edge_m) & (gy < y1 - edge_m)
-        )
+        free = (gx > x0 + edge_m) & (gx < x1 - edge_m) & (gy > y0 + edge_m) & (gy < y1 - edge_m)
         half_width = 0.5 * max(vehicle.chassis_size_m[1], vehicle.track_m + vehicle.wheel_width_m)
+        half_diagonal = 0.5 * float(np.hypot(*vehicle.chassis_size_m[:2]))
+        # Distance from each cell centre to the nearest obstacle footprint [m].
+        clearance = np.full(gx.shape, np.inf)
+        window = half_diagonal + margin_m + 1.0
         for ob in terrain.obstacles:
-            reach = ob.footprint_radius_m + half_width + margin_m
-            ox, oy = ob.position_m[0], ob.position_m[1]
+            ox, oy, rad = ob.position_m[0], ob.position_m[1], ob.footprint_radius_m
+            reach = rad + window
             j0, j1 = int((ox - reach - x0) / cell_m), int((ox + reach - x0) / cell_m) + 1
             i0, i1 = int((oy - reach - y0) / cell_m), int((oy + reach - y0) / cell_m) + 1
             j0, i0 = max(j0, 0), max(i0, 0)
-            win = (gx[i0:i1, j0:j1] - ox) ** 2 + (gy[i0:i1, j0:j1] - oy) ** 2 < reach * reach
-            free[i0:i1, j0:j1] &= ~win
+            d = np.hypot(gx[i0:i1, j0:j1] - ox, gy[i0:i1, j0:j1] - oy) - rad
+            np.minimum(clearance[i0:i1, j0:j1], d, out=clearance[i0:i1, j0:j1])
+        free &= clearance > half_width + margin_m
+        # The map edge (where the episode ends) counts as an obstacle for the outline probes.
+        edge = np.minimum.reduce([gx - x0, x1 - gx, gy - y0, y1 - gy]) - 1.5
+        self.clearance_m = np.minimum(clearance, edge)
+        """(ny, nx) distance from the cell centre to the nearest obstacle footprint or to the
+        map edge less 1.5 m [m]."""
+        # A* prefers the middle of free space: cells within 3 m of the limit cost up to 4x.
+        slack = self.clearance_m - (half_width + margin_m)
+        self.penalty = 3.0 * np.clip(1.0 - slack / 3.0, 0.0, 1.0)
+        """(ny, nx) extra A* cost per cell entered."""
+        self.spawn = free & (clearance > half_diagonal + margin_m)
+        """(ny, nx) bool: the whole vehicle fits here at any heading."""
         self.free = free
         # Keep only the connected free region that holds the start.
         labels, _ = ndimage.label(free)
         si, sj = self.index(terrain.start.x_m, terrain.start.y_m)
         if labels[si, sj] > 0:
             free &= labels == labels[si, sj]
+            self.spawn &= labels == labels[si, sj]
         self.free = free
         """(ny, nx) bool: reachable and clear of obstacles."""
         self.classes = terrain.class_at(gx, gy)
@@ -112,6 +129,7 @@ class OccupancyGrid:
     def plan(self, start: tuple[int, int], goal: tuple[int, int]) -> list[tuple[int, int]] | None:
         """8-connected A* from ``start`` to ``goal`` cells; ``None`` if unreachable."""
         free = self.free
+        penalty = self.penalty
         ny, nx = free.shape
         gi, gj = goal
         steps = [(-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1)]
@@ -131,7 +149,7 @@ class OccupancyGrid:
                 ni, nj = i + di, j + dj
                 if not (0 <= ni < ny and 0 <= nj < nx) or not free[ni, nj]:
                     continue
-                new = cost[node] + (1.4142 if di and dj else 1.0)
+                new = cost[node] + (1.4142 if di and dj else 1.0) + penalty[ni, nj]
                 if new < cost.get((ni, nj), math.inf):
                     cost[(ni, nj)] = new
                     parent[(ni, nj)] = node
@@ -172,8 +190,8 @@ class Explorer:
         self._reverse_s = 0.0
 
     def random_free_pose(self) -> Pose2D:
-        """A random free position with a random heading."""
-        fi, fj = np.nonzero(self.grid.free)
+        """A random position where the vehicle fits at any heading, with a random heading."""
+        fi, fj = np.nonzero(self.grid.spawn)
         k = int(self.rng.integers(len(fi)))
         x, y = self.grid.centre(int(fi[k]), int(fj[k]))
         return Pose2D(x, y, float(self.rng.uniform(-math.pi, math.pi)))
@@ -193,24 +211,43 @@ class Explorer:
                 return
         self.path = np.zeros((0, 2))
 
+    def _outline_blocked(self, x: float, y: float, cy: float, sy: float, shift_m: float) -> bool:
+        """Some point of the vehicle's outline, moved ``shift_m`` along the heading (negative:
+        backwards), comes within 0.3 m of an obstacle footprint."""
+        length, width = self.vehicle.chassis_size_m[:2]
+        hl, hw = 0.5 * length, 0.5 * width + 0.5 * self.vehicle.wheel_width_m
+        for fx in (-hl, 0.0, hl):
+            for fy in (-hw, hw):
+                px = x + cy * (fx + shift_m) - sy * fy
+                py = y + sy * (fx + shift_m) + cy * fy
+                i, j = self.grid.index(px, py)
+                if self.grid.clearance_m[i, j] < 0.3:
+                    return True
+        return False
+
     def act(self, x: float, y: float, yaw: float, speed_mps: float, dt_s: float) -> np.ndarray:
         """Action (throttle, steer) in [-1, 1] from the ground-truth pose (x, y [m], yaw [rad])
         and forward speed [m/s]; ``dt_s`` is the control period [s]."""
         cfg = self.config
+        cy, sy = math.cos(yaw), math.sin(yaw)
         if self._reverse_s > 0:
             self._reverse_s -= dt_s
-            if self._reverse_s <= 0:
+            if self._reverse_s <= 0 or self._outline_blocked(x, y, cy, sy, -0.8):
+                self._reverse_s = 0.0
                 self._new_target(x, y)
-            return np.array([-0.6, 0.0])
+            return np.array([-0.5, 0.0])
         if len(self.path) == 0 or math.dist((x, y), self.path[-1]) < cfg.target_reached_m:
             self._new_target(x, y)
             if len(self.path) == 0:
-                return np.array([-1.0, 0.0])
+                return np.array([-1.0 if speed_mps > 0.5 else 0.0, 0.0])
         self._slow_s = self._slow_s + dt_s if abs(speed_mps) < 0.3 else 0.0
         if self._slow_s > cfg.stuck_time_s:
+            # Back up only where the ground behind is free; else give up this target.
             self._slow_s = 0.0
-            self._reverse_s = cfg.reverse_time_s
-            return np.array([-0.6, 0.0])
+            if not self._outline_blocked(x, y, cy, sy, -0.8):
+                self._reverse_s = cfg.reverse_time_s
+                return np.array([-0.5, 0.0])
+            self._new_target(x, y)
         # Drop passed waypoints, then pursue the first one beyond the lookahead.
         d = np.hypot(self.path[:, 0] - x, self.path[:, 1] - y)
         nearest = int(np.argmin(d))
@@ -219,12 +256,22 @@ class Explorer:
         ahead = np.nonzero(d > cfg.lookahead_m)[0]
         tx, ty = self.path[ahead[0]] if len(ahead) else self.path[-1]
         dx, dy = tx - x, ty - y
-        lx = math.cos(yaw) * dx + math.sin(yaw) * dy
-        ly = -math.sin(yaw) * dx + math.cos(yaw) * dy
+        lx = cy * dx + sy * dy
+        ly = -sy * dx + cy * dy
         curvature = 2.0 * ly / max(lx * lx + ly * ly, 1e-6)
+        if lx < 0.0:  # target behind: turn fully towards its side
+            curvature = math.copysign(1.0 / self.vehicle.wheelbase_m, ly if ly else 1.0)
         steer = math.atan(self.vehicle.wheelbase_m * curvature)
         steer /= math.radians(self.vehicle.max_steer_deg)
-        target = self.speed_mps * (1.0 if lx > 0 else 0.3)
+        # Speed: lateral acceleration within limits on the pursued arc; crawl when the ground
+        # ahead of the bumper is too close to an obstacle.
+        target = min(
+            self.speed_mps, math.sqrt(cfg.max_lateral_accel_mps2 / max(abs(curvature), 1e-3))
+        )
+        target = max(target, 0.8)
+        if self._outline_blocked(x, y, cy, sy, max(0.5, 0.6 * speed_mps)):
+            self._new_target(x, y)
+            return np.array([-1.0 if speed_mps > 0.3 else 0.0, 0.0])
         throttle = 0.4 * (target - speed_mps)
         return np.clip(np.array([throttle, steer]), -1.0, 1.0)
 

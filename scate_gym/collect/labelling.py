@@ -73,9 +73,7 @@ def wheel_tracks(runs: list[RunRecord], spacing_m: float) -> list[WheelTrack]:
         tracks.append(
             WheelTrack(
                 xyz=np.concatenate(xyz_parts) if xyz_parts else np.zeros((0, 3)),
-                values={
-                    k: np.concatenate(v) if v else np.zeros(0) for k, v in val_parts.items()
-                },
+                values={k: np.concatenate(v) if v else np.zeros(0) for k, v in val_parts.items()},
             )
         )
     return tracks

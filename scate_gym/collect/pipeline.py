@@ -237,8 +237,10 @@ def build_tiles(
     counts = {
         "points": len(points),
         "positives": int(positive.sum()),
-        "positives_per_wheel": [int(np.isfinite(labels["force_peak_n"][:, w]).sum())
-                                for w in range(labels["force_peak_n"].shape[1])],  # fmt: skip
+        "positives_per_wheel": [
+            int(np.isfinite(labels["force_peak_n"][:, w]).sum())
+            for w in range(labels["force_peak_n"].shape[1])
+        ],
         "per_class": {
             SemanticClass(c).name: int((voxels.classes == c).sum())
             for c in np.unique(voxels.classes).tolist()
@@ -262,7 +264,5 @@ def _progress_bar(total_s: float, enabled: bool, desc: str):
         return _NoBar()
     from tqdm import tqdm
 
-    return tqdm(total=total_s, unit="sim s", desc=desc, dynamic_ncols=True,
-                bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} sim s [{elapsed}<{remaining}]")  # fmt: skip
-
-
+    fmt = "{l_bar}{bar}| {n:.0f}/{total:.0f} sim s [{elapsed}<{remaining}]"
+    return tqdm(total=total_s, unit="sim s", desc=desc, dynamic_ncols=True, bar_format=fmt)

@@ -171,8 +171,11 @@ def collect_run(
                 if len(pending_pts) >= 16:
                     maps.append(_flush(pending_pts, pending_cls, config.voxel_m))
             if event is not None:
-                # Keep the record up to the event; drop the step's state from the tracks.
-                rec["in_contact"][t] = False
+                # Keep the record up to the event. Before a collision the wheels were beside
+                # the obstacle: drop their last second of contacts so that no point on it can
+                # become positive.
+                back = round(config.control_hz) if event == "collision" else 0
+                rec["in_contact"][max(0, t - back) : t + 1] = False
                 events.append(event)
                 explorer.reset()
                 state = world.reset_vehicle(explorer.random_free_pose())

@@ -73,7 +73,9 @@ def format_stats(stats: dict[str, Any]) -> str:
     for name, e in sorted(stats["per_class"].items(), key=lambda kv: SemanticClass[kv[0]]):
         force = ""
         if "peak_rel_median" in e:
-            force = f"  {e['peak_rel_median']:.2f}  {e['peak_rel_p90']:.2f}  {e['peak_rel_max']:.2f}"
+            force = (
+                f"  {e['peak_rel_median']:.2f}  {e['peak_rel_p90']:.2f}  {e['peak_rel_max']:.2f}"
+            )
         lines.append(f"{name:<8} {e['points']:>10} {e['positives']:>9}{force}")
     return "\n".join(lines)
 

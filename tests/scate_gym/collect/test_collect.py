@@ -1,0 +1,149 @@
+"""End-to-end PU collection on a small scene: labels, vehicle differences, resumability."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from scate_gym.collect.dataset import TILE_FIELDS, DatasetError, PUDataset
+from scate_gym.collect.pipeline import CollectConfig, collect
+from scate_gym.collect.runner import RunConfig
+from scate_gym.collect.stats import dataset_stats
+from scate_gym.semantics import OBSTACLE_CLASSES, SemanticClass
+
+
+def _config(scene: Path, vehicle: str, runs: int = 2, duration_s: float = 40.0) -> CollectConfig:
+    return CollectConfig(
+        vehicle=vehicle,
+        scene=str(scene),
+        runs=runs,
+        lidar="tiny",
+        run=RunConfig(duration_s=duration_s),
+        tile_m=12.0,
+        margin_m=3.0,
+    )
+
+
+@pytest.fixture(scope="module")
+def datasets(small_scene: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    out = {}
+    for vehicle in ("compact_car", "offroad_6x6"):
+        folder = tmp_path_factory.mktemp(vehicle)
+        collect(_config(small_scene, vehicle), folder, progress=False)
+        out[vehicle] = folder
+    return out
+
+
+@pytest.mark.parametrize("vehicle", ["compact_car", "offroad_6x6"])
+def test_positives_are_ground_only_and_cover_the_scene(
+    datasets: dict[str, Path], vehicle: str
+) -> None:
+    data = PUDataset(datasets[vehicle])
+    classes, positive = [], []
+    for i in range(len(data)):
+        tile, sem = data.load_tile(i), data.load_semantic(i)
+        assert set(TILE_FIELDS) <= set(tile)
+        classes.append(sem[tile["core"]])
+        positive.append(tile["positive"][tile["core"]])
+        # NaN exactly where a wheel has no label; a positive has at least one wheel's label.
+        peak = tile["force_peak_n"]
+        assert (np.isfinite(peak).any(axis=1) == tile["positive"]).all()
+        assert (np.isfinite(tile["speed_mps"]) == np.isfinite(peak)).all()
+    cls, pos = np.concatenate(classes), np.concatenate(positive)
+    on_obstacles = np.isin(cls[pos], list(OBSTACLE_CLASSES))
+    assert not on_obstacles.any(), np.unique(cls[pos][on_obstacles])
+    assert (cls != SemanticClass.TREE).sum() < len(cls)  # obstacles were seen, though
+    for c in (SemanticClass.GROUND, SemanticClass.BUMP, SemanticClass.POTHOLE):
+        assert (pos & (cls == c)).sum() > 10, c.name
+    fraction = pos.mean()
+    assert 0.01 < fraction < 0.3, fraction
+
+
+def test_labels_differ_by_vehicle(datasets: dict[str, Path]) -> None:
+    car = dataset_stats(PUDataset(datasets["compact_car"]))["per_class"]["BUMP"]
+    truck = dataset_stats(PUDataset(datasets["offroad_6x6"]))["per_class"]["BUMP"]
+    # Relative to its static wheel load, the compact car's wheels take the harder impacts.
+    assert car["peak_rel_p90"] > truck["peak_rel_p90"]
+    assert car["peak_rel_max"] > truck["peak_rel_max"]
+
+
+def test_manifest_records_config_and_counts(datasets: dict[str, Path]) -> None:
+    manifest = json.loads((datasets["compact_car"] / "manifest.json").read_text())
+    assert manifest["schema_version"] == 1
+    assert manifest["vehicle"]["name"] == "compact_car"
+    assert manifest["config"]["runs"] == 2
+    assert len(manifest["runs"]) == 2
+    assert manifest["counts"]["points"] == sum(t["points"] for t in manifest["tiles"])
+
+
+def test_other_configuration_in_folder_is_refused(
+    datasets: dict[str, Path], small_scene: Path
+) -> None:
+    folder = datasets["compact_car"]
+    before = {p: p.stat().st_mtime_ns for p in folder.rglob("*") if p.is_file()}
+    with pytest.raises(DatasetError, match=r"another configuration.*runs"):
+        collect(_config(small_scene, "compact_car", runs=3), folder, progress=False)
+    after = {p: p.stat().st_mtime_ns for p in folder.rglob("*") if p.is_file()}
+    assert before == after
+
+
+def test_corrupt_tile_and_other_schema_are_named(datasets: dict[str, Path], tmp_path: Path):
+    folder = tmp_path / "copy"
+    shutil.copytree(datasets["compact_car"], folder)
+    data = PUDataset(folder)
+    tile = folder / "tiles" / data.tiles[0]["file"]
+    tile.write_bytes(tile.read_bytes()[:100])
+    with pytest.raises(DatasetError, match=rf"corrupt or truncated file .*{tile.name}"):
+        data.load_tile(0)
+    manifest = json.loads((folder / "manifest.json").read_text())
+    manifest["schema_version"] = 99
+    (folder / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(DatasetError, match=r"schema version 99.*reads version 1"):
+        PUDataset(folder)
+
+
+def test_bad_names_fail_before_writing(tmp_path: Path, small_scene: Path) -> None:
+    with pytest.raises(ValueError, match=r"unknown vehicle 'tank'"):
+        collect(_config(small_scene, "tank"), tmp_path / "a", progress=False)
+    with pytest.raises(ValueError, match=r"moon"):
+        collect(CollectConfig(vehicle="suv", scene="moon"), tmp_path / "b", progress=False)
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+def _tiles(folder: Path) -> dict[str, dict[str, np.ndarray]]:
+    data = PUDataset(folder)
+    return {t["file"]: data.load_tile(i) for i, t in enumerate(data.tiles)}
+
+
+def test_killed_collection_resumes_to_the_same_dataset(small_scene: Path, tmp_path: Path):
+    args = ["--vehicle", "compact_car", "--scene", str(small_scene), "--runs", "3",
+            "--run-duration-s", "8", "--lidar", "tiny", "--quiet"]  # fmt: skip
+    reference = tmp_path / "reference"
+    cmd = [sys.executable, "-m", "scate_gym.cli.collect", *args]
+    subprocess.run([*cmd, "--out", str(reference)], check=True, capture_output=True, timeout=600)
+    killed = tmp_path / "killed"
+    proc = subprocess.Popen([*cmd, "--out", str(killed)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)  # fmt: skip
+    deadline = time.monotonic() + 300
+    while not (killed / "runs" / "run_00000.npz").exists():
+        assert proc.poll() is None, "collection ended before it could be killed"
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not (killed / "tiles").exists()
+    subprocess.run([*cmd, "--out", str(killed)], check=True, capture_output=True, timeout=600)
+    a, b = _tiles(reference), _tiles(killed)
+    assert a.keys() == b.keys()
+    for name in a:
+        for key in TILE_FIELDS:
+            np.testing.assert_array_equal(a[name][key], b[name][key], err_msg=f"{name}:{key}")
