@@ -6,21 +6,31 @@ Frames: the sensor frame is the mount frame on the chassis (x forward, y left, z
 elevation ``elevations_rad[c]`` (lowest first) and azimuth ``2 pi h / horizontal_resolution``
 counter-clockwise from the sensor x axis. A scan is instantaneous (no motion distortion).
 
-The engine casts with PyBullet's ``rayTestBatch`` in chunks below its 16,384-ray limit (a batch
-of exactly 16,384 comes back short, or empty with numpy input). The vehicle's own body is in a
-collision group that the rays do not see.
+Engines (``LidarConfig.engine``) differ only in how they find what each ray hits:
+
+- ``"numba"`` (default): :mod:`scate_gym.raycast`, a caster built for this scene kind (height
+  field plus obstacle primitives), parallel on all cores, about ten times faster than
+  ``rayTestBatch`` and agreeing with it on over 99.9 % of rays (a ray that grazes an obstacle
+  within about a millimetre may differ). It casts against the terrain and obstacles only, so the
+  vehicle never sees itself. The kernels compile on first use and are cached on disk.
+- ``"pybullet"``: the reference, PyBullet's ``rayTestBatch`` in chunks below its 16,384-ray
+  limit (a batch of exactly 16,384 comes back short, or empty with numpy input). The vehicle's
+  own body is in a collision group that the rays do not see.
 """
 
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
 
 from scate_gym.config import from_dict
+from scate_gym.raycast import HeightfieldScene
 from scate_gym.semantics import NO_HIT
+from scate_gym.terrain import Terrain
 from scate_gym.world import ENV_GROUP, World
 
 __all__ = ["LIDAR_PRESETS", "Lidar", "LidarConfig", "LidarScan", "make_lidar_config"]
@@ -47,8 +57,9 @@ class LidarConfig:
     """Sensor origin in the chassis frame [m]; ``None``: the vehicle spec's LiDAR mount."""
     mount_rpy_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
     """Sensor orientation relative to the chassis (roll, pitch, yaw) [deg]."""
-    engine: Literal["pybullet"] = "pybullet"
-    """Ray-casting engine."""
+    engine: Literal["numba", "pybullet"] = "numba"
+    """Ray-casting engine: ``"numba"`` (:mod:`scate_gym.raycast`) or ``"pybullet"``
+    (``rayTestBatch``, the reference)."""
 
     def __post_init__(self) -> None:
         if self.channels < 1 or self.horizontal_resolution < 1:
@@ -67,6 +78,8 @@ class LidarConfig:
             )
         if self.range_noise_std_m < 0:
             raise ValueError(f"range_noise_std_m must be >= 0, got {self.range_noise_std_m}")
+        if self.engine not in ("numba", "pybullet"):
+            raise ValueError(f"unknown engine {self.engine!r}; valid engines are numba, pybullet")
 
     @property
     def num_rays(self) -> int:
@@ -157,6 +170,11 @@ class Lidar:
         ).reshape(-1, 3)
         """(N, 3) unit ray directions in the sensor frame."""
         self._mount_rot = _rpy_matrix(*np.radians(config.mount_rpy_deg))
+        self._scene: tuple[weakref.ref[Terrain], HeightfieldScene, np.ndarray] | None = None
+
+    def __getstate__(self) -> dict:
+        # The cached scene holds a weak reference (not picklable); it is rebuilt on demand.
+        return {**self.__dict__, "_scene": None}
 
     def sensor_pose(self, world: World) -> tuple[np.ndarray, np.ndarray]:
         """Sensor origin (3,) [m] and sensor-to-world rotation (3, 3) at the vehicle's pose."""
@@ -178,10 +196,70 @@ class Lidar:
     ) -> LidarScan:
         """Cast all rays from ``origin_m`` (3,) with sensor-to-world ``rotation`` (3, 3)."""
         cfg = self.config
-        dirs_world = self.directions_sensor @ rotation.T
+        # (einsum, not BLAS: a threaded (N, 3) x (3, 3) product stalls on a loaded machine.)
+        dirs_world = np.einsum("nj,ij->ni", self.directions_sensor, rotation)
         starts = origin_m + dirs_world * cfg.min_range_m
         ends = origin_m + dirs_world * cfg.max_range_m
         n = len(dirs_world)
+        if cfg.engine == "numba":
+            hit, frac, semantic = self._cast_numba(world, starts, ends)
+        else:
+            hit, frac, semantic = self._cast_pybullet(world, starts, ends)
+        span = cfg.max_range_m - cfg.min_range_m
+        rng_m = np.where(hit, cfg.min_range_m + frac * span, cfg.max_range_m)
+        if cfg.range_noise_std_m > 0 and rng is not None:
+            noise = rng.normal(0.0, cfg.range_noise_std_m, size=n)
+            rng_m = np.where(hit, np.clip(rng_m + noise, cfg.min_range_m, cfg.max_range_m), rng_m)
+        pts_sensor = np.where(hit[:, None], self.directions_sensor * rng_m[:, None], 0.0)
+        pts_world = np.where(hit[:, None], origin_m + dirs_world * rng_m[:, None], 0.0)
+        return LidarScan(
+            origin_m=origin_m,
+            rotation=rotation,
+            hit=hit,
+            range_m=rng_m.astype(np.float32),
+            points_sensor=pts_sensor.astype(np.float32),
+            points_world=pts_world.astype(np.float32),
+            semantic=semantic,
+        )
+
+    def scene(self, terrain: Terrain) -> HeightfieldScene:
+        """The ``"numba"`` engine's scene of ``terrain``, built on first use (about 0.1 s for a
+        1001 x 1001 grid) and kept while this Lidar casts in worlds of the same terrain."""
+        return self._scene_of(terrain)[0]
+
+    def _scene_of(self, terrain: Terrain) -> tuple[HeightfieldScene, np.ndarray]:
+        """The scene of ``terrain`` and the (K,) int8 semantic class of each obstacle."""
+        cached = self._scene
+        if cached is None or cached[0]() is not terrain:
+            classes = np.array([ob.semantic_class for ob in terrain.obstacles], dtype=np.int8)
+            scene = HeightfieldScene.from_terrain(terrain)
+            cached = (weakref.ref(terrain), scene, classes.reshape(len(terrain.obstacles)))
+            self._scene = cached
+        return cached[1], cached[2]
+
+    def _cast_numba(
+        self, world: World, starts: np.ndarray, ends: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Hit mask (N,), hit fraction (N,) along each segment ``starts -> ends`` (N, 3) [m]
+        and semantic class (N,) int8 of what it hit, by :mod:`scate_gym.raycast`."""
+        terrain = world.terrain
+        scene, classes = self._scene_of(terrain)
+        hits = scene.cast(starts, ends)
+        semantic = np.full(len(starts), NO_HIT, dtype=np.int8)
+        on_terrain = hits.terrain
+        if on_terrain.any():
+            pos = hits.point_m[on_terrain]
+            semantic[on_terrain] = terrain.class_at(pos[:, 0], pos[:, 1])
+        on_obstacle = hits.obstacle >= 0
+        if on_obstacle.any():
+            semantic[on_obstacle] = classes[hits.obstacle[on_obstacle]]
+        return hits.hit, hits.fraction, semantic
+
+    def _cast_pybullet(
+        self, world: World, starts: np.ndarray, ends: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """As :meth:`_cast_numba`, by PyBullet's ``rayTestBatch``."""
+        n = len(starts)
         body = np.full(n, -1, dtype=np.int64)
         link = np.full(n, -1, dtype=np.int64)
         frac = np.ones(n)
@@ -202,11 +280,6 @@ class Lidar:
             frac[lo:hi] = [r[2] for r in results]
             pos[lo:hi] = [r[3] for r in results]
         hit = body >= 0
-        span = cfg.max_range_m - cfg.min_range_m
-        rng_m = np.where(hit, cfg.min_range_m + frac * span, cfg.max_range_m)
-        if cfg.range_noise_std_m > 0 and rng is not None:
-            noise = rng.normal(0.0, cfg.range_noise_std_m, size=n)
-            rng_m = np.where(hit, np.clip(rng_m + noise, cfg.min_range_m, cfg.max_range_m), rng_m)
         semantic = np.full(n, NO_HIT, dtype=np.int8)
         terrain_hit = body == world.terrain_body
         if terrain_hit.any():
@@ -219,14 +292,4 @@ class Lidar:
             cls = np.full(len(b), NO_HIT, np.int8)
             cls[valid] = lut[b[valid], k[valid]]
             semantic[obstacle_hit] = cls
-        pts_sensor = np.where(hit[:, None], self.directions_sensor * rng_m[:, None], 0.0)
-        pts_world = np.where(hit[:, None], origin_m + dirs_world * rng_m[:, None], 0.0)
-        return LidarScan(
-            origin_m=origin_m,
-            rotation=rotation,
-            hit=hit,
-            range_m=rng_m.astype(np.float32),
-            points_sensor=pts_sensor.astype(np.float32),
-            points_world=pts_world.astype(np.float32),
-            semantic=semantic,
-        )
+        return hit, frac, semantic
