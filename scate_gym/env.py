@@ -296,7 +296,9 @@ class OffRoadEnv(gym.Env):
             mount = np.asarray(
                 self.lidar.config.mount_xyz_m or self.vehicle.resolved_lidar_mount_m, np.float32
             )
-            ego = scan.points_sensor @ self.lidar._mount_rot.T.astype(np.float32) + mount
+            # einsum, not a BLAS matmul: OpenBLAS threads left spinning slow the next ray cast.
+            rot = self.lidar._mount_rot.astype(np.float32)
+            ego = np.einsum("nj,ij->ni", scan.points_sensor, rot) + mount
             obs["points"] = np.where(scan.hit[:, None], ego, 0.0).astype(np.float32)
             obs["mask"] = scan.hit.astype(np.int8)
             extra = {"lidar_semantic": scan.semantic, "lidar_points_world": scan.points_world}
