@@ -32,14 +32,11 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import importlib.metadata
-import json
 import math
 import os
 import platform
 import statistics
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -47,6 +44,7 @@ from typing import Any
 import gymnasium as gym
 import numba
 import numpy as np
+from env_step import package_version, write_json_atomic  # same folder: shared helpers
 
 import scate_gym
 from scate_gym.lidar import LIDAR_PRESETS, Lidar, LidarConfig, LidarScan, _rpy_matrix
@@ -306,28 +304,6 @@ def format_table(res: dict[str, Any], args: argparse.Namespace) -> str:
         f"load) {res['warmup_s']:.2f} s, scene build {res['scene_build_s']:.3f} s, untimed"
     )
     return "\n".join(lines)
-
-
-def write_json_atomic(path: Path, data: dict[str, Any]) -> None:
-    """Write ``data`` to ``path`` through a temp file in the same folder and ``os.replace``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(data, f, indent=2)
-            f.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def package_version(name: str) -> str | None:
-    """Installed version of distribution ``name``, or ``None``."""
-    try:
-        return importlib.metadata.version(name)
-    except importlib.metadata.PackageNotFoundError:
-        return None
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
