@@ -13,6 +13,8 @@ import json
 import sys
 from pathlib import Path
 
+from gymnasium.error import DependencyNotInstalled
+
 from scate_gym.collect.dataset import DatasetError, PUDataset
 from scate_gym.collect.pipeline import CollectConfig, collect
 from scate_gym.collect.runner import RunConfig
@@ -41,6 +43,11 @@ def _collect_parser() -> argparse.ArgumentParser:
     ap.add_argument("--drift-deg", type=float, default=0.0,
                     help="SLAM-like heading drift, std after 1 m driven [deg]")  # fmt: skip
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    ap.add_argument(
+        "--record",
+        metavar="PATH.rrd",
+        help='record the first run collected to a Rerun file (pip install "scate-gym[viz]")',
+    )
     return ap
 
 
@@ -81,8 +88,14 @@ def main(argv: list[str] | None = None) -> int:
                 drift_deg_per_sqrt_m=args.drift_deg,
             ),
         )
-        manifest = collect(config, args.out, progress=not args.quiet)
-    except (ValueError, DatasetError) as exc:
+        if args.record is not None:
+            if not args.record.endswith(".rrd"):
+                raise ValueError(f"--record needs a .rrd path, got {args.record!r}")
+            from scate_gym.recording import require_rerun
+
+            require_rerun()
+        manifest = collect(config, args.out, progress=not args.quiet, record=args.record)
+    except (ValueError, DatasetError, DependencyNotInstalled) as exc:
         print(f"scate-collect: error: {exc}", file=sys.stderr)
         return 2
     c = manifest["counts"]

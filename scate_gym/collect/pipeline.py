@@ -124,8 +124,11 @@ def collect(
     *,
     progress: bool = True,
     on_run_done: Callable[[int], None] | None = None,
+    record: str | Path | None = None,
 ) -> dict[str, Any]:
     """Collect (or resume) a dataset in ``out_dir``; returns the final manifest.
+
+    ``record``: write the first run collected in this call to this Rerun ``.rrd`` file.
 
     Raises:
         ValueError: unknown vehicle, scene or LiDAR preset (before anything is written).
@@ -159,7 +162,9 @@ def collect(
                 np.random.SeedSequence([config.seed, i]),
                 start_at_scene_start=(i == 0),
                 progress=bar.update,
+                record=record,
             )
+            record = None  # only the first run collected here
             sha = save_run(path, run)
             manifest["runs"][name] = {
                 "sha256": sha,

@@ -7,9 +7,11 @@ an uninterrupted one exactly.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -105,6 +107,7 @@ def collect_run(
     *,
     start_at_scene_start: bool,
     progress: Callable[[float], None] | None = None,
+    record: str | Path | None = None,
 ) -> RunRecord:
     """Drive one run and return what it saw and felt.
 
@@ -112,6 +115,8 @@ def collect_run(
         seed: the run's seed; it alone decides start pose, targets, speeds, noise, drift.
         start_at_scene_start: begin at the scene's start pose (else a random free pose).
         progress: called with the simulated seconds of each control step.
+        record: also write the run to this Rerun ``.rrd`` file (needs the ``viz`` extra); the
+            recorder only reads what the run observes, so the data is the same either way.
     """
     explorer_seed, noise_seed, drift_seed = seed.spawn(3)
     explorer = Explorer(terrain, vehicle, np.random.default_rng(explorer_seed), config.explorer)
@@ -136,6 +141,13 @@ def collect_run(
         "chassis_strike": np.zeros(steps, bool),
         "segment": np.zeros(steps, np.int32),
     }
+    recorder = None
+    if record is not None:
+        from scate_gym.recording import EpisodeRecorder
+
+        recorder = EpisodeRecorder(
+            record, terrain, vehicle, recording_name=f"collect {vehicle.name} {terrain.name}"
+        )
     maps: list[VoxelMap] = []
     pending_pts: list[np.ndarray] = []
     pending_cls: list[np.ndarray] = []
@@ -143,6 +155,8 @@ def collect_run(
     try:
         pose = terrain.start if start_at_scene_start else explorer.random_free_pose()
         state = world.reset_vehicle(pose)
+        if recorder is not None:
+            recorder.log_reset({}, _info(state))
         segment = 0
         for t in range(steps):
             yaw = float(state.rpy_rad[2])
@@ -150,7 +164,11 @@ def collect_run(
                 float(state.position_m[0]), float(state.position_m[1]), yaw, state.speed_mps, dt
             )
             before = state.position_m[:2].copy()
+            if recorder is not None:
+                recorder.log_agent(action=action)
             state = world.step(action)
+            obs: dict[str, np.ndarray] = {}
+            info = _info(state) if recorder is not None else {}
             drift.advance(float(np.linalg.norm(state.position_m[:2] - before)))
             centre = state.position_m[:2]
             rec["contact_xyz"][t] = drift.apply(state.wheel_contact_point_m, centre)
@@ -168,8 +186,13 @@ def collect_run(
                 keep = scan.hit & (scan.semantic != NO_HIT)
                 pending_pts.append(drift.apply(scan.points_world[keep], centre))
                 pending_cls.append(scan.semantic[keep])
+                if recorder is not None:
+                    obs = {"points": scan.points_sensor, "mask": scan.hit}
+                    info.update(lidar_points_world=scan.points_world, lidar_semantic=scan.semantic)
                 if len(pending_pts) >= 16:
                     maps.append(_flush(pending_pts, pending_cls, config.voxel_m))
+            if recorder is not None:
+                recorder.log_step(obs, info | {"outcome": event or "running"})
             if event is not None:
                 # Keep the record up to the event. Before a collision the wheels were beside
                 # the obstacle: drop their last second of contacts so that no point on it can
@@ -184,6 +207,8 @@ def collect_run(
                 progress(dt)
     finally:
         world.close()
+        if recorder is not None:
+            recorder.close()
     if pending_pts:
         maps.append(_flush(pending_pts, pending_cls, config.voxel_m))
     return RunRecord(
@@ -192,6 +217,13 @@ def collect_run(
         sim_time_s=steps * dt,
         **rec,
     )
+
+
+def _info(state: VehicleState) -> dict:
+    """The env-style ``info`` of a state, for the recorder."""
+    return {f.name: getattr(state, f.name) for f in dataclasses.fields(state)} | {
+        "speed_mps": state.speed_mps
+    }
 
 
 def _flush(points: list[np.ndarray], classes: list[np.ndarray], voxel_m: float) -> VoxelMap:

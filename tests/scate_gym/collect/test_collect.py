@@ -147,3 +147,23 @@ def test_killed_collection_resumes_to_the_same_dataset(small_scene: Path, tmp_pa
     for name in a:
         for key in TILE_FIELDS:
             np.testing.assert_array_equal(a[name][key], b[name][key], err_msg=f"{name}:{key}")
+
+
+def test_record_writes_a_valid_rerun_file_and_leaves_the_data_alone(
+    small_scene: Path, tmp_path: Path, datasets: dict[str, Path]
+) -> None:
+    pytest.importorskip("rerun")
+    from tests.scate_gym.test_recording import printed_chunks, verify
+
+    rrd = tmp_path / "run0.rrd"
+    folder = tmp_path / "recorded"
+    collect(_config(small_scene, "compact_car"), folder, progress=False, record=rrd)
+    verify(rrd)
+    entities = printed_chunks(rrd)
+    assert "/world/vehicle" in entities and "/world/lidar/semantic" in entities
+    # Recording only reads: the dataset equals the unrecorded one.
+    a, b = _tiles(datasets["compact_car"]), _tiles(folder)
+    assert a.keys() == b.keys()
+    for name in a:
+        for key in TILE_FIELDS:
+            np.testing.assert_array_equal(a[name][key], b[name][key])
