@@ -42,7 +42,14 @@ from scate_gym.config import from_dict
 from scate_gym.lidar import Lidar, LidarConfig, make_lidar_config
 from scate_gym.terrain import Pose2D, SceneSpec, Terrain, check_seed, generate, load_scene
 from scate_gym.vehicle import VehicleSpec, load_vehicle
-from scate_gym.world import VehicleState, World, WorldConfig
+from scate_gym.world import (
+    MAX_RATE_RADPS,
+    MAX_SPEED_MPS,
+    VehicleState,
+    World,
+    WorldConfig,
+    end_event,
+)
 
 __all__ = ["OUTCOMES", "EnvConfig", "OffRoadEnv", "RewardConfig"]
 
@@ -58,12 +65,10 @@ OUTCOMES = (
 """Every value ``info["outcome"]`` takes at the end of an episode."""
 
 STATE_DIM = 12
-_MAX_SPEED_MPS = 60.0
-_MAX_RATE_RADPS = 60.0
 _MAX_ACCEL_MPS2 = 500.0
 _MAX_GOAL_M = 1000.0
 _STATE_HIGH = np.array(
-    [_MAX_SPEED_MPS] * 3 + [_MAX_RATE_RADPS] * 3 + [np.pi] * 2 + [_MAX_ACCEL_MPS2] * 3 + [1.0],
+    [MAX_SPEED_MPS] * 3 + [MAX_RATE_RADPS] * 3 + [np.pi] * 2 + [_MAX_ACCEL_MPS2] * 3 + [1.0],
     dtype=np.float32,
 )
 
@@ -224,7 +229,14 @@ class OffRoadEnv(gym.Env):
         state = self.world.step(act)
         self._steps += 1
         cfg, rw = self.config, self.config.reward
-        if not self._healthy(state):
+        assert self.terrain is not None
+        event = end_event(
+            state,
+            self.terrain,
+            rollover_tilt_deg=cfg.rollover_tilt_deg,
+            bounds_margin_m=cfg.bounds_margin_m,
+        )
+        if event == "physics_diverged":
             assert self._last_obs is not None
             obs = {key: value.copy() for key, value in self._last_obs.items()}
             terms = {"physics_diverged": rw.physics_diverged}
@@ -247,7 +259,7 @@ class OffRoadEnv(gym.Env):
             self._slow_s += 1.0 / cfg.control_hz
         else:
             self._slow_s = 0.0
-        outcome = self._outcome(state, distance)
+        outcome = event or self._outcome(distance)
         terminated = outcome in ("success", "rollover", "collision", "out_of_bounds")
         truncated = outcome in ("stuck", "timeout")
         if outcome != "running":
@@ -255,18 +267,10 @@ class OffRoadEnv(gym.Env):
         info = self._info(state, extra, outcome, terms)
         return obs, float(sum(terms.values())), terminated, truncated, info
 
-    def _outcome(self, state: VehicleState, distance: float) -> str:
+    def _outcome(self, distance: float) -> str:
+        """The goal and time outcomes, once :func:`~scate_gym.world.end_event` found none."""
         cfg, terrain = self.config, self.terrain
         assert terrain is not None
-        if state.obstacle_collision:
-            return "collision"
-        rot = np.array(self.world.client.getMatrixFromQuaternion(state.orientation_xyzw.tolist()))
-        if rot[8] < math.cos(math.radians(cfg.rollover_tilt_deg)):
-            return "rollover"
-        x, y, z = state.position_m
-        inside = terrain.in_bounds(np.array([x]), np.array([y]), cfg.bounds_margin_m)
-        if not bool(np.all(inside)) or z < float(terrain.heights_m.min()) - 2.0:
-            return "out_of_bounds"
         if distance <= terrain.goal_radius_m:
             return "success"
         if self._slow_s >= cfg.stuck_time_s:
@@ -276,14 +280,6 @@ class OffRoadEnv(gym.Env):
         return "running"
 
     # ------------------------------------------------------------------ helpers
-    @staticmethod
-    def _healthy(state: VehicleState) -> bool:
-        return (
-            state.is_finite()
-            and float(np.linalg.norm(state.linear_velocity_mps)) < _MAX_SPEED_MPS
-            and float(np.linalg.norm(state.angular_velocity_radps)) < _MAX_RATE_RADPS
-        )
-
     def _distance(self, state: VehicleState) -> float:
         return float(np.linalg.norm(state.position_m[:2] - self._goal))
 

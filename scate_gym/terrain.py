@@ -16,6 +16,7 @@ leaves the others unchanged. Every feature is evaluated on a local window only.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -159,6 +160,11 @@ class Terrain:
             raise ValueError(f"classes must be int8 of shape {h.shape}; got {c.dtype} {c.shape}")
         if not self.cell_size_m > 0.0:
             raise ValueError(f"cell_size_m = {self.cell_size_m}: must be > 0")
+
+    @functools.cached_property
+    def min_height_m(self) -> float:
+        """Lowest ground height of the map [m] (computed once)."""
+        return float(self.heights_m.min())
 
     def extent(self) -> tuple[float, float, float, float]:
         """(x_min, x_max, y_min, y_max) of the vertex grid [m]."""

@@ -28,7 +28,7 @@ from scate_gym.terrain import Obstacle, Pose2D, Terrain
 from scate_gym.urdf import LINKS_PER_WHEEL, vehicle_urdf
 from scate_gym.vehicle import GRAVITY_MPS2, VehicleSpec
 
-__all__ = ["VehicleState", "World", "WorldConfig"]
+__all__ = ["MAX_RATE_RADPS", "MAX_SPEED_MPS", "VehicleState", "World", "WorldConfig", "end_event"]
 
 # Collision groups. Tyres touch only the ground; the chassis box (the body's full width) touches
 # ground and obstacles. The vehicle's own LiDAR casts with ENV_GROUP and never sees the vehicle.
@@ -136,6 +136,43 @@ class VehicleState:
             self.wheel_contact_point_m,
         )
         return all(np.isfinite(a).all() for a in arrays)
+
+
+MAX_SPEED_MPS = 60.0
+"""A state moving faster than this has diverged [m/s]."""
+MAX_RATE_RADPS = 60.0
+"""A state spinning faster than this has diverged [rad/s]."""
+
+
+def end_event(
+    state: VehicleState,
+    terrain: Terrain,
+    *,
+    rollover_tilt_deg: float = 70.0,
+    bounds_margin_m: float = 1.0,
+) -> str | None:
+    """Why the vehicle cannot go on from ``state``, or ``None``, checked in this order:
+
+    ``physics_diverged`` (a non-finite or exploding state), ``collision`` (an obstacle touched),
+    ``rollover`` (chassis z more than ``rollover_tilt_deg`` from world z), ``out_of_bounds``
+    (within ``bounds_margin_m`` of the map edge, or 2 m below its lowest point).
+    """
+    if (
+        not state.is_finite()
+        or float(np.linalg.norm(state.linear_velocity_mps)) >= MAX_SPEED_MPS
+        or float(np.linalg.norm(state.angular_velocity_radps)) >= MAX_RATE_RADPS
+    ):
+        return "physics_diverged"
+    if state.obstacle_collision:
+        return "collision"
+    qx, qy = state.orientation_xyzw[0], state.orientation_xyzw[1]
+    up_z = 1.0 - 2.0 * (qx * qx + qy * qy)  # world z of the chassis z axis
+    if up_z < math.cos(math.radians(rollover_tilt_deg)):
+        return "rollover"
+    x, y, z = state.position_m
+    if not bool(terrain.in_bounds(x, y, bounds_margin_m)) or z < terrain.min_height_m - 2.0:
+        return "out_of_bounds"
+    return None
 
 
 def _ellipsoid_vertices(a: float, b: float, c: float, n_lat: int = 10, n_lon: int = 20) -> list:

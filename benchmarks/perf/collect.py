@@ -15,18 +15,15 @@ costs.
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import platform
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from _common import run_header, write_json_atomic
 
 import scate_gym
-from scate_gym.collect.dataset import atomic_write_bytes
 from scate_gym.collect.runner import RunConfig, collect_run
 from scate_gym.lidar import make_lidar_config
 from scate_gym.terrain import generate, load_scene
@@ -86,14 +83,11 @@ def main(argv: list[str] | None = None) -> int:
               f"{n['sim_per_wall']:>21.2f}")  # fmt: skip
     if args.json:
         payload = {
-            "command": [sys.executable, *sys.argv],
-            "package_version": scate_gym.__version__,
-            "python": platform.python_version(),
-            "machine": {"platform": platform.platform(), "cpus": os.cpu_count()},
+            **run_header(sys.argv[1:] if argv is None else argv),
             "config": vars(args) | {"json": str(args.json)},
             "results": results,
         }
-        atomic_write_bytes(args.json, json.dumps(payload, indent=2).encode())
+        write_json_atomic(args.json, payload)
     return 0
 
 

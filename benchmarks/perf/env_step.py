@@ -27,14 +27,9 @@ the median over repeats, and ratios are medians of per-repeat ratios. The overhe
 from __future__ import annotations
 
 import argparse
-import importlib.metadata
-import json
 import math
-import os
-import platform
 import statistics
 import sys
-import tempfile
 import time
 from collections import Counter
 from dataclasses import dataclass, field
@@ -43,6 +38,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from _common import run_header, write_json_atomic
 
 import scate_gym
 from scate_gym.lidar import LIDAR_PRESETS
@@ -293,28 +289,6 @@ def format_table(results: dict[str, dict[str, Any]], lidar: str) -> str:
     return "\n".join(lines)
 
 
-def write_json_atomic(path: Path, data: dict[str, Any]) -> None:
-    """Write ``data`` to ``path`` through a temp file in the same folder and ``os.replace``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(data, f, indent=2)
-            f.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def package_version(name: str) -> str | None:
-    """Installed version of distribution ``name``, or ``None``."""
-    try:
-        return importlib.metadata.version(name)
-    except importlib.metadata.PackageNotFoundError:
-        return None
-
-
 def parse_args(argv: list[str]) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--steps", type=int, default=200, help="timed control steps per repeat")
@@ -378,16 +352,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.json is not None:
         lidar_cfg = LIDAR_PRESETS[args.lidar]
         data = {
-            "command": [sys.executable, sys.argv[0], *argv],
-            "package_version": scate_gym.__version__,
-            "pybullet": package_version("pybullet"),
-            "python": platform.python_version(),
-            "machine": {
-                "platform": platform.platform(),
-                "machine": platform.machine(),
-                "processor": platform.processor(),
-                "cpu_count": os.cpu_count(),
-            },
+            **run_header(argv),
             "config": {
                 "env_id": ENV_ID,
                 "steps": args.steps,

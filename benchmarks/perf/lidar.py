@@ -34,7 +34,6 @@ import argparse
 import dataclasses
 import math
 import os
-import platform
 import statistics
 import sys
 import time
@@ -44,7 +43,7 @@ from typing import Any
 import gymnasium as gym
 import numba
 import numpy as np
-from env_step import package_version, write_json_atomic  # same folder: shared helpers
+from _common import run_header, write_json_atomic
 
 import scate_gym
 from scate_gym.lidar import LIDAR_PRESETS, Lidar, LidarConfig, LidarScan, _rpy_matrix
@@ -353,17 +352,8 @@ def main(argv: list[str] | None = None) -> int:
     print(format_table(res, args))
     if args.json is not None:
         data = {
-            "command": [sys.executable, sys.argv[0], *argv],
-            "package_version": scate_gym.__version__,
-            "pybullet": package_version("pybullet"),
-            "numba": numba.__version__,
-            "numpy": np.__version__,
-            "python": platform.python_version(),
-            "machine": {
-                "platform": platform.platform(),
-                "machine": platform.machine(),
-                "processor": platform.processor(),
-                "cpu_count": os.cpu_count(),
+            **run_header(argv, ("pybullet", "numba", "numpy")),
+            "run_conditions": {
                 "numba_threads": numba.get_num_threads(),
                 "numba_threading_layer": numba.threading_layer(),
                 "load_average_before": load_before,

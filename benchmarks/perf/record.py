@@ -32,8 +32,6 @@ Figures (medians over repeats):
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import statistics
 import sys
 import tempfile
@@ -43,13 +41,12 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from _common import package_version, run_header, write_json_atomic
 from env_step import (
     ACTION_SEED,
     Progress,
     fixed_scene,
     make_actions,
-    package_version,
-    write_json_atomic,
 )
 
 import scate_gym
@@ -342,17 +339,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     if args.json is not None:
         data = {
-            "command": [sys.executable, sys.argv[0], *argv],
-            "package_version": scate_gym.__version__,
-            "rerun_sdk": package_version("rerun-sdk"),
-            "pybullet": package_version("pybullet"),
-            "python": platform.python_version(),
-            "machine": {
-                "platform": platform.platform(),
-                "machine": platform.machine(),
-                "processor": platform.processor(),
-                "cpu_count": os.cpu_count(),
-            },
+            **run_header(argv, ("rerun-sdk", "pybullet")),
             "config": {
                 "env_id": ENV_ID,
                 "steps": n,

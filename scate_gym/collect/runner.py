@@ -21,12 +21,9 @@ from scate_gym.lidar import Lidar, LidarConfig
 from scate_gym.semantics import NO_HIT
 from scate_gym.terrain import Terrain
 from scate_gym.vehicle import VehicleSpec
-from scate_gym.world import VehicleState, World, WorldConfig
+from scate_gym.world import VehicleState, World, WorldConfig, end_event
 
 __all__ = ["RunConfig", "RunRecord", "collect_run"]
-
-_ROLLOVER_TILT_COS = math.cos(math.radians(70.0))
-_MAX_SPEED_MPS = 60.0
 
 
 @dataclass(frozen=True)
@@ -81,21 +78,6 @@ class RunRecord:
     """Why each episode but the last ended: rollover, collision, out_of_bounds,
     physics_diverged."""
     sim_time_s: float
-
-
-def _end_event(state: VehicleState, terrain: Terrain) -> str | None:
-    if not state.is_finite() or np.linalg.norm(state.linear_velocity_mps) > _MAX_SPEED_MPS:
-        return "physics_diverged"
-    if state.obstacle_collision:
-        return "collision"
-    x, y, w = state.orientation_xyzw[0], state.orientation_xyzw[1], state.orientation_xyzw[3]
-    up_z = 1.0 - 2.0 * (x * x + y * y)
-    if up_z < _ROLLOVER_TILT_COS:
-        return "rollover"
-    del w
-    if not bool(terrain.in_bounds(state.position_m[0], state.position_m[1], 1.0)):
-        return "out_of_bounds"
-    return None
 
 
 def collect_run(
@@ -180,7 +162,7 @@ def collect_run(
             rec["heading_rad"][t] = math.remainder(state.rpy_rad[2] + drift.yaw, math.tau)
             rec["chassis_strike"][t] = state.chassis_strike
             rec["segment"][t] = segment
-            event = _end_event(state, terrain)
+            event = end_event(state, terrain)
             if event is None and t % scan_every == 0:
                 scan = sensor.scan(world, noise_rng)
                 keep = scan.hit & (scan.semantic != NO_HIT)

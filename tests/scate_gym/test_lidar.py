@@ -66,12 +66,11 @@ def test_points_on_obstacles_carry_their_class() -> None:
         assert mine.sum() >= 3, SemanticClass(ob.semantic_class).name
         d = np.linalg.norm(scan.points_world[mine, :2] - np.array(ob.position_m[:2]), axis=1)
         assert d.max() < ob.footprint_radius_m + 0.05
-    # Every return near an obstacle's centre column is that obstacle's, not ground.
-    tree = obstacles[0]
-    near = scan.hit & (np.linalg.norm(scan.points_world[:, :2] - [8.0, 0.0], axis=1) < 0.25)
+    # Every return near the tree trunk's column is the tree's, not ground.
+    near = scan.hit & (np.linalg.norm(scan.points_world[:, :2] - [8.0, 0.0], axis=1) < 0.35)
     near &= scan.points_world[:, 2] > 0.2
+    assert near.any()
     assert (scan.semantic[near] == SemanticClass.TREE).all()
-    assert tree.semantic_class == SemanticClass.TREE
 
 
 def test_more_rays_than_one_batch(flat_world: World) -> None:
