@@ -1,0 +1,173 @@
+"""Model speed: inference on a 65k-point cloud (neighbour search included) and training time.
+
+Run (with the package installed)::
+
+    python benchmarks/perf/model.py [--data data/train/suv] [--points 65536] [--repeats 5] \
+        [--train-steps 20] [--config benchmarks/configs/model/scate.toml] [--json FILE]
+
+- ``inference``: ``Predictor.features`` + ``score`` on a cloud of ``--points`` points cut from
+  the dataset (the nearest points to a driven-path sample, at the map's 0.1 m voxels), split
+  into the KD-tree index building (``neighbours_s``) and the network's forward pass
+  (``forward_s``), at 1 and at 2 torch threads; the target is 0.1 s in total (10 Hz). The
+  ratio ``2 threads / 1 thread`` is the peer comparison made in the same run.
+- ``training``: seconds per optimiser step of the config (batch of crops, neighbour indices,
+  forward, backward) over ``--train-steps`` steps after 2 untimed ones, and that times the
+  config's ``steps``: the training time of one method; a vehicle's four methods take four times
+  that (target: at most 20 minutes per model on two cores).
+
+Other processes slow every figure; the load average before and after is reported.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import run_header, write_json_atomic  # noqa: E402
+
+from scate_model.config import TrainConfig, load_train_config  # noqa: E402
+from scate_model.data import TrainingData  # noqa: E402
+from scate_model.neighbours import build_levels, collate  # noqa: E402
+from scate_model.predictor import Predictor  # noqa: E402
+from scate_model.train import build_model, compute_losses, draw_crops, make_batch  # noqa: E402
+
+
+def _cloud(data: TrainingData, n: int, rng: np.random.Generator) -> np.ndarray:
+    from scipy.spatial import cKDTree
+
+    tile = max(data.tiles, key=lambda t: len(t.points))
+    centre = tile.track_xy[rng.integers(len(tile.track_xy))]
+    _, idx = cKDTree(tile.points[:, :2]).query(centre, k=min(n, len(tile.points)))
+    return tile.points[np.sort(idx)]
+
+
+def bench_inference(pred: Predictor, cloud: np.ndarray, repeats: int, threads: int) -> dict:
+    torch.set_num_threads(threads)
+    m = pred.config.model
+    nb, fw = [], []
+    for r in range(repeats + 1):
+        t0 = time.perf_counter()
+        levels = build_levels(
+            cloud,
+            num_levels=len(m.widths),
+            sub_ratio=m.sub_ratio,
+            k=m.k_neighbours,
+            rng=np.random.default_rng(r),
+            workers=threads,
+        )
+        batch = collate([levels])
+        t1 = time.perf_counter()
+        with torch.no_grad():
+            x = pred.net.features(batch)[0]
+            pred.net.score(x)
+        t2 = time.perf_counter()
+        if r:  # first pass untimed (allocator warm-up)
+            nb.append(t1 - t0)
+            fw.append(t2 - t1)
+    total = [a + b for a, b in zip(nb, fw, strict=True)]
+    return {
+        "threads": threads,
+        "neighbours_s": statistics.median(nb),
+        "forward_s": statistics.median(fw),
+        "total_s": statistics.median(total),
+        "hz": 1.0 / statistics.median(total),
+    }
+
+
+def bench_training(config: TrainConfig, data: TrainingData, steps: int, threads: int) -> dict:
+    torch.set_num_threads(threads)
+    net = build_model(config, data.num_wheels, seed=0)
+    opt = torch.optim.Adam(net.parameters(), lr=config.lr)
+    rng = np.random.default_rng(0)
+    times = []
+    for step in range(steps + 2):
+        t0 = time.perf_counter()
+        batch = make_batch(draw_crops(data, config, rng))
+        losses = compute_losses(net, config, batch, step)
+        opt.zero_grad()
+        losses["total"].backward()
+        opt.step()
+        if step >= 2:
+            times.append(time.perf_counter() - t0)
+    per_step = statistics.median(times)
+    return {
+        "threads": threads,
+        "method": config.method,
+        "s_per_step": per_step,
+        "config_steps": config.steps,
+        "train_time_min": per_step * config.steps / 60.0,
+        "four_methods_min": 4 * per_step * config.steps / 60.0,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--data", default="data/train/suv")
+    p.add_argument("--config", default=None, help="training config TOML (default: defaults)")
+    p.add_argument("--points", type=int, default=65536)
+    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--train-steps", type=int, default=20)
+    p.add_argument("--json", type=Path)
+    args = p.parse_args(argv)
+    config = load_train_config(args.config) if args.config else TrainConfig()
+    data = TrainingData(args.data, config.regression_target)
+    load_before = os.getloadavg()
+    net = build_model(config, data.num_wheels, seed=0)
+    from scate_model.checkpoint import Checkpoint
+
+    meta = {
+        "vehicle": data.manifest["vehicle"],
+        "num_wheels": data.num_wheels,
+        "static_wheel_load_n": data.static_wheel_load_n,
+        "top_speed_mps": data.top_speed_mps,
+        "voxel_m": data.voxel_m,
+    }
+    pred = Predictor(Checkpoint(config, meta, net.state_dict()))
+    cloud = _cloud(data, args.points, np.random.default_rng(0))
+    inference = [bench_inference(pred, cloud, args.repeats, t) for t in (1, 2)]
+    training = [bench_training(config, data, args.train_steps, t) for t in (1, 2)]
+    load_after = os.getloadavg()
+    result = {
+        **run_header(argv, packages=("torch", "scipy")),
+        "dataset": str(args.data),
+        "points": len(cloud),
+        "params": sum(p.numel() for p in net.parameters()),
+        "inference": inference,
+        "inference_ratio_2_over_1_thread": inference[1]["total_s"] / inference[0]["total_s"],
+        "inference_target_s": 0.1,
+        "training": training,
+        "training_target_min": 20.0,
+        "load_average_before": load_before,
+        "load_average_after": load_after,
+    }
+    print(f"model: {result['params']} parameters, cloud of {len(cloud)} points")
+    print("threads  neighbours [s]  forward [s]  total [s]   Hz   (target 0.1 s, 10 Hz)")
+    for r in inference:
+        print(
+            f"{r['threads']:7d}  {r['neighbours_s']:14.3f}  {r['forward_s']:11.3f}  "
+            f"{r['total_s']:9.3f}  {r['hz']:4.1f}"
+        )
+    print("threads  s/step   one model [min]  four methods [min]   (target 20 min per model)")
+    for r in training:
+        print(
+            f"{r['threads']:7d}  {r['s_per_step']:6.3f}   {r['train_time_min']:15.1f}  "
+            f"{r['four_methods_min']:18.1f}"
+        )
+    print(f"load average before {load_before[0]:.2f}, after {load_after[0]:.2f}")
+    if args.json:
+        write_json_atomic(args.json, result)
+        print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,155 @@
+"""Model and training configuration: frozen dataclasses with a strict TOML loader.
+
+A training config file is a TOML table of :class:`TrainConfig` fields with a ``[model]``
+sub-table of :class:`ModelConfig` fields; unknown keys are rejected with a message naming them
+(``scate_gym.config.from_dict``). The committed configs live in ``benchmarks/configs/model/``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from scate_gym.config import from_dict, load_toml
+
+__all__ = ["METHODS", "ModelConfig", "TrainConfig", "load_train_config"]
+
+METHODS = ("scate", "svdd", "soft_svdd", "nnpu")
+"""Classification methods: ScaTE (SVDD on positives + Sinkhorn clustering of unlabeled),
+Deep SVDD (one-class, positives only), soft-boundary Deep SVDD (radius R, nu) and nnPU
+(non-negative PU risk, sigmoid loss). All share the backbone and the regression heads."""
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Network shape.
+
+    ``widths`` are RandLA-Net's encoder ``d_out`` per level; each level sub-samples by
+    ``sub_ratio``, so a cloud needs at least ``k_neighbours * sub_ratio ** len(widths)`` points.
+    """
+
+    widths: tuple[int, ...] = (16, 32, 64, 128)
+    sub_ratio: int = 4
+    k_neighbours: int = 16
+    feature_dim: int = 32
+    """d, the per-point feature the heads read."""
+    state_dim: int = 3
+    """Vehicle state concatenated to the point feature for regression: speed / top speed,
+    cos and sin of the heading in the cloud's frame."""
+    head_hidden: int = 32
+    dropout: float = 0.3
+    embed_dim: int = 16
+    """d_C, the classification embedding (unit-normalised)."""
+    num_prototypes: int = 8
+    """K, learnable prototypes the unlabeled embeddings are clustered onto (ScaTE)."""
+    temperature: float = 0.05
+    """tau of the posterior softmax and of the Sinkhorn-Knopp exponent (paper: 0.05)."""
+    sinkhorn_iters: int = 100
+    """Upper bound on Sinkhorn-Knopp iterations; it stops early once the prototype marginals
+    are within 0.1 % of n_u / K."""
+    cluster_features: Literal["embedding", "backbone"] = "embedding"
+    """What ScaTE clusters. The paper's eq. (5) writes the backbone feature x_j, but the SVDD
+    term acts on the embedding g(x); clustering the same embedding (default) is what keeps it
+    from collapsing. ``"backbone"`` clusters the normalised backbone feature instead, with
+    prototypes of size ``feature_dim``."""
+    assignment: Literal["soft", "hard"] = "soft"
+    """Sinkhorn codes used as CE targets: soft (as SwAV) or one-hot argmax (as the paper's A)."""
+    score: Literal["radius", "cosine"] = "radius"
+    """Normal score from the squared distance d2 of the unit embedding to the centre:
+    ``"radius"`` is 2 ** (-d2 / R2), 0.5 on the sphere of radius R (R2 = 2, the hemisphere
+    around the centre, for scate and svdd; the learned R for soft_svdd); ``"cosine"`` is
+    (1 + cos) / 2 = 1 - d2 / 4. nnPU's score is its sigmoid output either way."""
+
+    def __post_init__(self) -> None:
+        if not self.widths or any(w < 2 or w % 2 for w in self.widths):
+            raise ValueError(f"widths must be even integers >= 2, got {self.widths}")
+        for name in ("sub_ratio", "k_neighbours", "feature_dim", "embed_dim", "head_hidden"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.num_prototypes < 2:
+            raise ValueError(f"num_prototypes must be >= 2, got {self.num_prototypes}")
+        if not 0 <= self.dropout < 1:
+            raise ValueError(f"dropout must be in [0, 1), got {self.dropout}")
+        if self.temperature <= 0:
+            raise ValueError(f"temperature must be > 0, got {self.temperature}")
+
+    @property
+    def min_points(self) -> int:
+        """Fewest points a cloud may have."""
+        return self.k_neighbours * self.sub_ratio ** len(self.widths)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training run. Lengths in points, steps in optimiser steps."""
+
+    method: Literal["scate", "svdd", "soft_svdd", "nnpu"] = "scate"
+    steps: int = 800
+    batch_size: int = 4
+    crop_points: int = 4096
+    """Points per crop: the nearest ``crop_points`` to a centre drawn on the driven path."""
+    centre_jitter_m: float = 6.0
+    """Crop centres lie uniformly within this radius of a wheel-contact sample, so that crops
+    hold the obstacles beside the path as well as the path (a crop of 4096 points at 0.1 m
+    voxels spans about 7 m)."""
+    lr: float = 0.01
+    lr_decay: float = 0.95
+    """Multiplicative learning-rate decay every 50 steps."""
+    weight_decay: float = 0.0
+    rotate: bool = True
+    """Random rotation about z per crop (points and heading)."""
+    scale_range: tuple[float, float] = (0.9, 1.1)
+    """Random isotropic scaling per crop."""
+    regression_target: Literal["force_peak_n", "force_mean_n"] = "force_peak_n"
+    """Wheel label regressed, divided by the static wheel load."""
+    regression_weight: float = 1.0
+    nu: float = 0.1
+    """soft_svdd: fraction of positives allowed outside the sphere."""
+    radius_warmup_steps: int = 100
+    """soft_svdd: R is fixed at the (1 - nu) quantile after these steps, then every 50."""
+    class_prior: float = 0.5
+    """nnpu: pi, the class prior of positives among unlabeled points (paper: 0.5)."""
+    nnpu_beta: float = 0.0
+    nnpu_gamma: float = 1.0
+    checkpoint_every: int = 50
+    seed: int = 0
+    model: ModelConfig = field(default_factory=ModelConfig)
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ValueError(f"method {self.method!r} is not one of {list(METHODS)}")
+        for name in ("steps", "batch_size", "checkpoint_every"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.crop_points < self.model.min_points:
+            raise ValueError(
+                f"crop_points={self.crop_points} is below the {self.model.min_points} points "
+                "this network needs (k_neighbours * sub_ratio ** levels)"
+            )
+        if not 0 < self.nu <= 1:
+            raise ValueError(f"nu must be in (0, 1], got {self.nu}")
+        if not 0 < self.class_prior < 1:
+            raise ValueError(f"class_prior must be in (0, 1), got {self.class_prior}")
+        lo, hi = self.scale_range
+        if not 0 < lo <= hi:
+            raise ValueError(f"scale_range must be 0 < low <= high, got {self.scale_range}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def replace(self, **changes: Any) -> TrainConfig:
+        return dataclasses.replace(self, **changes)
+
+
+def train_config_from_dict(data: dict[str, Any], where: str = "TrainConfig") -> TrainConfig:
+    """Strictly build a :class:`TrainConfig` (nested ``model`` table included)."""
+    return from_dict(TrainConfig, data, where=where)
+
+
+def load_train_config(path: str | Path, **overrides: Any) -> TrainConfig:
+    """Read a TOML training config; ``overrides`` (e.g. ``method="svdd"``) win over the file."""
+    data = load_toml(Path(path))
+    data.update({k: v for k, v in overrides.items() if v is not None})
+    return train_config_from_dict(data, where=str(path))

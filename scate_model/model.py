@@ -1,0 +1,108 @@
+"""The ScaTE network: RandLA-Net backbone, per-wheel regression heads, classification head.
+
+``x = f_theta(p)`` (B, N, d); ``(mu, sigma) = h_psi^w(x, s)`` per wheel ``w`` with the vehicle
+state ``s`` concatenated *after* the backbone, so that a controller can evaluate the cheap head
+for many sampled states over cached features; ``Y = g_phi(x)``: a unit embedding (scate, svdd,
+soft_svdd) or a logit (nnpu). Each head is two linear layers with dropout in between.
+
+Dropout draws from an explicit ``torch.Generator`` (:class:`GeneratorDropout`), so training is
+reproducible without touching torch's global RNG.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from scate_model.config import ModelConfig
+from scate_model.neighbours import NUM_INPUT_FEATURES
+from scate_model.randlanet import Levels, RandLANet
+
+__all__ = ["GeneratorDropout", "ScaTENet"]
+
+
+class GeneratorDropout(nn.Module):
+    """Inverted dropout whose mask comes from ``self.generator`` (set by the trainer)."""
+
+    def __init__(self, p: float) -> None:
+        super().__init__()
+        self.p = p
+        self.generator: torch.Generator | None = None
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if not self.training or self.p == 0:
+            return x
+        keep = torch.rand(x.shape, generator=self.generator, device=x.device) >= self.p
+        return x * keep / (1.0 - self.p)
+
+
+def _head(c_in: int, hidden: int, c_out: int, dropout: float) -> nn.Sequential:
+    return nn.Sequential(
+        nn.Linear(c_in, hidden), nn.ReLU(), GeneratorDropout(dropout), nn.Linear(hidden, c_out)
+    )
+
+
+class ScaTENet(nn.Module):
+    """Backbone + heads for ``num_wheels`` wheels and one classification ``method``.
+
+    Buffers: ``centre`` (D,) the positive centre C_p (unit; fixed at the first batch, as Deep
+    SVDD fixes it); ``radius2`` the squared radius R^2 of the normal sphere (2, the hemisphere,
+    unless soft_svdd learns it). Parameter ``prototypes`` (K, D): ScaTE's cluster centres.
+    """
+
+    def __init__(self, config: ModelConfig, num_wheels: int, method: str) -> None:
+        super().__init__()
+        self.config = config
+        self.method = method
+        self.num_wheels = num_wheels
+        d = config.feature_dim
+        self.backbone = RandLANet(NUM_INPUT_FEATURES, config.widths, d)
+        self.regression = nn.ModuleList(
+            _head(d + config.state_dim, config.head_hidden, 2, config.dropout)
+            for _ in range(num_wheels)
+        )
+        out = 1 if method == "nnpu" else config.embed_dim
+        self.classifier = _head(d, config.head_hidden, out, config.dropout)
+        if method == "scate":
+            dim = config.embed_dim if config.cluster_features == "embedding" else d
+            self.prototypes = nn.Parameter(torch.randn(config.num_prototypes, dim) / math.sqrt(dim))
+        self.register_buffer("centre", torch.zeros(config.embed_dim))
+        self.register_buffer("radius2", torch.tensor(2.0))
+        self.register_buffer("centre_set", torch.tensor(False))
+
+    def set_generator(self, generator: torch.Generator | None) -> None:
+        for m in self.modules():
+            if isinstance(m, GeneratorDropout):
+                m.generator = generator
+
+    def features(self, levels: Levels) -> torch.Tensor:
+        """(B, N, d) point features."""
+        return self.backbone(levels)
+
+    def embed(self, x: torch.Tensor) -> torch.Tensor:
+        """Classification output for features (..., d): unit (..., D) embedding or (...,) logit."""
+        y = self.classifier(x)
+        if self.method == "nnpu":
+            return y.squeeze(-1)
+        return F.normalize(y, dim=-1)
+
+    def score(self, x: torch.Tensor) -> torch.Tensor:
+        """Normal score in [0, 1] for features (..., d); traversable at >= 0.5."""
+        y = self.embed(x)
+        if self.method == "nnpu":
+            return torch.sigmoid(y)
+        d2 = ((y - self.centre) ** 2).sum(dim=-1)
+        if self.config.score == "cosine":
+            return (1.0 - d2 / 4.0).clamp(0.0, 1.0)
+        return torch.exp2(-d2 / self.radius2.clamp_min(1e-6))
+
+    def regress(
+        self, x: torch.Tensor, state: torch.Tensor, wheel: int
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Mean and std (...,) of wheel ``wheel``'s force / static load from features (..., d)
+        and state (..., state_dim)."""
+        out = self.regression[wheel](torch.cat([x, state], dim=-1))
+        return out[..., 0], F.softplus(out[..., 1]) + 1e-3

@@ -1,0 +1,159 @@
+"""``Predictor``: a trained checkpoint applied to point clouds (eval and online cost maps).
+
+``encode(points)`` runs the backbone once over a whole cloud and returns per-point features and
+normal scores; ``wheel_force(features, speed, heading, wheel)`` evaluates the cheap per-wheel
+regression head for any number of (feature, state) pairs, which is what a sampling controller
+needs. The online input (raw LiDAR returns, dense near the sensor) is first thinned to the
+training map's voxel size, so the network sees the density it was trained on; every input
+point gets the features of its voxel.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from scate_model.checkpoint import Checkpoint, load_checkpoint
+from scate_model.model import ScaTENet
+from scate_model.neighbours import build_levels, collate
+
+__all__ = ["PredictionError", "Predictor"]
+
+
+class PredictionError(ValueError):
+    """The model was given a cloud it cannot process, or produced non-finite values."""
+
+
+def voxel_downsample(points: np.ndarray, voxel_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Mean point per occupied voxel.
+
+    Returns:
+        (M, 3) float32 voxel centroids [m] and (N,) int64 index of each input point's voxel.
+    """
+    keys = np.floor(points / voxel_m).astype(np.int64)
+    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    inverse = inverse.reshape(-1)
+    sums = np.zeros((len(counts), 3), dtype=np.float64)
+    np.add.at(sums, inverse, points)
+    return (sums / counts[:, None]).astype(np.float32), inverse
+
+
+class Predictor:
+    """Inference with one checkpoint (see the module docstring).
+
+    Attributes:
+        vehicle: the vehicle name the checkpoint was trained for.
+        method: its classification method.
+        feature_dim: d.
+        num_wheels: W, in the vehicle spec's wheel order (axle 0 left, axle 0 right, axle 1 ...).
+        static_wheel_load_n: the force unit of the regression head [N].
+    """
+
+    def __init__(self, checkpoint: Checkpoint, *, device: str = "cpu", seed: int = 0) -> None:
+        self.checkpoint = checkpoint
+        self.config = checkpoint.config
+        self.meta = checkpoint.meta
+        self.vehicle: str = checkpoint.vehicle
+        self.method: str = checkpoint.method
+        self.num_wheels: int = int(self.meta["num_wheels"])
+        self.feature_dim: int = self.config.model.feature_dim
+        self.static_wheel_load_n = float(self.meta["static_wheel_load_n"])
+        self.top_speed_mps = float(self.meta["top_speed_mps"])
+        self.voxel_m = float(self.meta["voxel_m"])
+        self.device = torch.device(device)
+        self.seed = seed
+        self.net = ScaTENet(self.config.model, self.num_wheels, self.method)
+        self.net.load_state_dict(checkpoint.model)
+        self.net.to(self.device).eval()
+
+    @classmethod
+    def from_checkpoint(
+        cls,
+        path: str | Path,
+        *,
+        vehicle: str | None = None,
+        method: str | None = None,
+        device: str = "cpu",
+    ) -> Predictor:
+        """Load ``path`` safely; ``vehicle``/``method`` are checked when given
+        (:class:`~scate_model.checkpoint.CheckpointError` names the mismatch)."""
+        return cls(load_checkpoint(path, vehicle=vehicle, method=method), device=device)
+
+    @property
+    def min_points(self) -> int:
+        return self.config.model.min_points
+
+    @torch.no_grad()
+    def features(self, points: np.ndarray) -> torch.Tensor:
+        """(N, d) features of a cloud (N, 3) [m] at the training density, in one pass.
+
+        The random sub-sampling is drawn from ``seed``, so the same cloud gives the same
+        features.
+
+        Raises:
+            PredictionError: fewer points than the network needs, NaN/inf points.
+        """
+        m = self.config.model
+        try:
+            levels = build_levels(
+                np.asarray(points, dtype=np.float32),
+                num_levels=len(m.widths),
+                sub_ratio=m.sub_ratio,
+                k=m.k_neighbours,
+                rng=np.random.default_rng(self.seed),
+                workers=-1,
+            )
+        except ValueError as exc:
+            raise PredictionError(str(exc)) from exc
+        x = self.net.features(collate([levels]).to(self.device))[0]
+        if not torch.isfinite(x).all():
+            raise PredictionError("the backbone produced non-finite features")
+        return x
+
+    @torch.no_grad()
+    def score(self, features: torch.Tensor) -> torch.Tensor:
+        """(N,) normal score in [0, 1] (traversable at >= 0.5) of features (N, d)."""
+        return self.net.score(features.to(self.device))
+
+    def encode(self, points_world: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        """Features (N, d) and normal scores (N,) of raw points (N, 3) [m], thinned to the
+        training voxel size first (each point gets its voxel's values)."""
+        pts = np.asarray(points_world, dtype=np.float64)
+        if pts.ndim != 2 or pts.shape[1] != 3:
+            raise PredictionError(f"points must have shape (N, 3), got {pts.shape}")
+        if not np.isfinite(pts).all():
+            raise PredictionError("points contain NaN or inf")
+        centroids, inverse = voxel_downsample(pts, self.voxel_m)
+        x = self.features(centroids - centroids.mean(axis=0))
+        s = self.score(x)
+        index = torch.from_numpy(inverse).to(self.device)
+        return x[index], s[index]
+
+    @torch.no_grad()
+    def wheel_force(
+        self,
+        features: torch.Tensor,
+        speed_mps: torch.Tensor,
+        heading_rad: torch.Tensor,
+        wheel: torch.Tensor,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Mean and std (M,) of the peak vertical force [N] of wheel ``wheel[i]`` on the point
+        with ``features[i]`` (M, d), at speed (M,) [m/s] and heading (M,) [rad] in the cloud's
+        frame (the world frame for :meth:`encode`). All on the predictor's device."""
+        bad = (wheel < 0) | (wheel >= self.num_wheels)
+        if bad.any():
+            raise PredictionError(f"wheel indices must be in 0..{self.num_wheels - 1}")
+        state = torch.stack(
+            [speed_mps / self.top_speed_mps, torch.cos(heading_rad), torch.sin(heading_rad)],
+            dim=-1,
+        ).to(features.dtype)
+        mean = torch.empty(len(features), dtype=features.dtype, device=features.device)
+        std = torch.empty_like(mean)
+        for w in range(self.num_wheels):
+            sel = wheel == w
+            if sel.any():
+                mu, sd = self.net.regress(features[sel], state[sel], w)
+                mean[sel], std[sel] = mu, sd
+        return mean * self.static_wheel_load_n, std * self.static_wheel_load_n

@@ -1,0 +1,183 @@
+"""RandLA-Net backbone (Hu et al., CVPR 2020) in pure PyTorch: ``x = f_theta(p)`` per point.
+
+The network follows the official implementation: a per-point MLP, an encoder of dilated
+residual blocks (two rounds of local spatial encoding + attentive pooling each) each followed by
+random sub-sampling (max-pooled over the sampled point's neighbours), and a decoder that
+upsamples by nearest neighbour and fuses the skip connection. All neighbour, sub-sampling and
+upsampling indices come precomputed from the data pipeline (:mod:`scate_model.neighbours`, a
+scipy KD-tree), as the official code precomputes them; no compiled extension is needed.
+
+Two deliberate changes. Normalisation is per point (LayerNorm, see :class:`SharedMLP`). The local spatial encoding uses only *relative* geometry (the offset
+``p_k - p_i`` and its length) and not the absolute coordinates ``p_i, p_k`` that the original
+10-dim encoding concatenates. A model trained on small crops then applies unchanged to a cloud
+of any extent and any position (the online cost map runs it on whole scans). The input feature
+per point is its height above and relative to its neighbours (see
+:func:`scate_model.neighbours.input_features`), so the network is translation invariant and,
+with the random rotation about z used in training, approximately invariant to yaw.
+
+Shapes: ``B`` crops, ``N_l`` points at level ``l`` (``N_0 = N``), ``K`` neighbours, ``C``
+channels. Features are kept as ``(B, N, C)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+__all__ = ["Levels", "RandLANet"]
+
+
+@dataclass
+class Levels:
+    """Precomputed multi-level indices for a batch of clouds (all int64 tensors).
+
+    Attributes:
+        xyz: per level, (B, N_l, 3) coordinates [m] (any frame; only differences are used).
+        neighbours: per level, (B, N_l, K) indices into level ``l`` of each point's K nearest
+            neighbours (itself included).
+        pool: per level ``l < L``, (B, N_{l+1}, K) indices into level ``l``: the neighbours of
+            the points kept at level ``l + 1`` (their features are max-pooled).
+        upsample: per level ``l < L``, (B, N_l) index into level ``l + 1`` of each level-``l``
+            point's nearest kept point.
+        features: (B, N_0, F) input features per point.
+    """
+
+    xyz: list[torch.Tensor]
+    neighbours: list[torch.Tensor]
+    pool: list[torch.Tensor]
+    upsample: list[torch.Tensor]
+    features: torch.Tensor
+
+    def to(self, device: torch.device | str) -> Levels:
+        return Levels(
+            [t.to(device) for t in self.xyz],
+            [t.to(device) for t in self.neighbours],
+            [t.to(device) for t in self.pool],
+            [t.to(device) for t in self.upsample],
+            self.features.to(device),
+        )
+
+
+def gather(features: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+    """Rows of ``features`` (B, N, C) at ``index`` (B, M, ...) -> (B, M, ..., C)."""
+    b, _, c = features.shape
+    flat = index.reshape(b, -1)
+    out = torch.gather(features, 1, flat.unsqueeze(-1).expand(-1, -1, c))
+    return out.reshape(*index.shape, c)
+
+
+class SharedMLP(nn.Module):
+    """Linear + LayerNorm + LeakyReLU(0.2) on the last dim of any (..., C) tensor.
+
+    The official network uses BatchNorm. Here each point is normalised over its own channels
+    instead, so there are no batch statistics: a training crop, a whole tile and a live scan get
+    the same normalisation, and train and eval mode compute the same function. (With BatchNorm,
+    running statistics lagged behind the weights in short CPU trainings and the eval-mode
+    output collapsed: measured on nnPU, trees scored 0.0 in train mode and 1.0 in eval mode.)
+    """
+
+    def __init__(self, c_in: int, c_out: int, activation: bool = True) -> None:
+        super().__init__()
+        self.linear = nn.Linear(c_in, c_out, bias=False)
+        self.norm = nn.LayerNorm(c_out)
+        self.activation = nn.LeakyReLU(0.2) if activation else nn.Identity()
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.activation(self.norm(self.linear(x)))
+
+
+class AttentivePooling(nn.Module):
+    """Softmax-weighted sum over the K neighbours, then a shared MLP: (B,N,K,C) -> (B,N,C')."""
+
+    def __init__(self, c_in: int, c_out: int) -> None:
+        super().__init__()
+        self.score = nn.Linear(c_in, c_in, bias=False)
+        self.mlp = SharedMLP(c_in, c_out)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        weights = torch.softmax(self.score(x), dim=2)
+        return self.mlp((weights * x).sum(dim=2))
+
+
+class LocalFeatureAggregation(nn.Module):
+    """Two rounds of relative spatial encoding + attentive pooling (the paper's LFA block)."""
+
+    def __init__(self, c_in: int, c_out: int) -> None:
+        super().__init__()
+        half = c_out // 2
+        self.pos1 = SharedMLP(4, c_in)
+        self.pool1 = AttentivePooling(2 * c_in, half)
+        self.pos2 = SharedMLP(c_in, half)
+        self.pool2 = AttentivePooling(2 * half, c_out)
+
+    def forward(self, xyz: torch.Tensor, neighbours: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        rel = gather(xyz, neighbours) - xyz.unsqueeze(2)  # (B, N, K, 3)
+        geo = torch.cat([rel, rel.norm(dim=-1, keepdim=True)], dim=-1)
+        pos = self.pos1(geo)
+        y = self.pool1(torch.cat([gather(x, neighbours), pos], dim=-1))
+        pos = self.pos2(pos)
+        return self.pool2(torch.cat([gather(y, neighbours), pos], dim=-1))
+
+
+class DilatedResidualBlock(nn.Module):
+    """``c_in`` -> ``2 * c_out`` channels: MLP, LFA, MLP, plus a shortcut MLP."""
+
+    def __init__(self, c_in: int, c_out: int) -> None:
+        super().__init__()
+        self.mlp1 = SharedMLP(c_in, c_out // 2)
+        self.lfa = LocalFeatureAggregation(c_out // 2, c_out)
+        self.mlp2 = SharedMLP(c_out, 2 * c_out, activation=False)
+        self.shortcut = SharedMLP(c_in, 2 * c_out, activation=False)
+        self.activation = nn.LeakyReLU(0.2)
+
+    def forward(self, xyz: torch.Tensor, neighbours: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        y = self.mlp2(self.lfa(xyz, neighbours, self.mlp1(x)))
+        return self.activation(y + self.shortcut(x))
+
+
+class RandLANet(nn.Module):
+    """Per-point features ``(B, N, feature_dim)`` from :class:`Levels`.
+
+    Args:
+        in_features: F, input features per point.
+        widths: encoder widths ``d_out`` per level (block outputs have ``2 * d_out`` channels).
+        feature_dim: d, channels of the output point feature.
+    """
+
+    def __init__(self, in_features: int, widths: tuple[int, ...], feature_dim: int) -> None:
+        super().__init__()
+        self.fc0 = SharedMLP(in_features, 8)
+        self.encoder = nn.ModuleList()
+        c = 8
+        skips = []
+        for w in widths:
+            self.encoder.append(DilatedResidualBlock(c, w))
+            skips.append(2 * w)
+            c = 2 * w
+        self.bottleneck = SharedMLP(c, c)
+        self.decoder = nn.ModuleList()
+        # decoder level l fuses the upsampled features with the encoder output at level l
+        for skip in reversed(skips[:-1]):
+            self.decoder.append(SharedMLP(c + skip, skip))
+            c = skip
+        self.decoder.append(SharedMLP(c + 8, max(feature_dim, 8)))
+        self.head = SharedMLP(max(feature_dim, 8), feature_dim)
+        self.num_levels = len(widths)
+
+    def forward(self, levels: Levels) -> torch.Tensor:
+        x = self.fc0(levels.features)
+        skips = [x]
+        for level, block in enumerate(self.encoder):
+            x = block(levels.xyz[level], levels.neighbours[level], x)
+            # random sub-sampling: max-pool each kept point's neighbourhood
+            x = gather(x, levels.pool[level]).max(dim=2).values
+            skips.append(x)
+        x = self.bottleneck(x)
+        # skips[l] lives at level l; skips[-1] (== x before the bottleneck) at level L
+        for i, mlp in enumerate(self.decoder):
+            level = self.num_levels - 1 - i
+            up = gather(x, levels.upsample[level].unsqueeze(-1)).squeeze(2)
+            x = mlp(torch.cat([up, skips[level]], dim=-1))
+        return self.head(x)

@@ -1,0 +1,13 @@
+"""Reinforcement-learning baselines (stable-baselines3 PPO / SAC) on the BEV observation.
+
+- :mod:`scate_model.rl.features`: a small CNN feature extractor for the Dict observation of
+  :class:`scate_gym.observations.BevEncoder`;
+- :mod:`scate_model.rl.train`: :func:`~scate_model.rl.train.train` (resumable, vectorised,
+  periodic held-out evaluation, CSV logs, learning curve, manifest) and
+  :func:`~scate_model.rl.train.evaluate`;
+- :mod:`scate_model.rl.agent`: :class:`~scate_model.rl.agent.RLAgent`, a saved policy as a
+  benchmark agent (``"scate_model.rl.agent:RLAgent"``);
+- :mod:`scate_model.rl.cli`: ``scate-rl train`` / ``scate-rl eval``.
+
+Needs the ``rl`` extra (``pip install "scate-gym[rl]"``).
+"""

@@ -1,0 +1,199 @@
+"""``scate-rl``: train an RL baseline on ``ScaTE-OffRoad-v0`` and evaluate saved policies.
+
+Examples::
+
+    scate-rl train --algo ppo --vehicle suv --scenes random --steps 500000 --out runs/ppo_suv
+    scate-rl eval --policy runs/ppo_suv --vehicle suv --scenes random,scenario_1 --episodes 20
+
+``train`` resumes an interrupted run when given the same arguments (``--steps`` may grow).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+from gymnasium.error import DependencyNotInstalled
+
+__all__ = ["main"]
+
+_INSTALL = 'pip install "scate-gym[rl]"'
+
+
+def _require_sb3() -> None:
+    try:
+        import stable_baselines3  # noqa: F401
+    except ImportError as exc:
+        raise DependencyNotInstalled(f"scate-rl needs stable-baselines3: {_INSTALL}") from exc
+
+
+def _scenes(text: str) -> list[str]:
+    scenes = [s.strip() for s in text.split(",") if s.strip()]
+    if not scenes:
+        raise argparse.ArgumentTypeError("give at least one scene, comma-separated")
+    return scenes
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="scate-rl", description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    tr = sub.add_parser("train", help="train (or resume) a PPO / SAC policy")
+    tr.add_argument("--algo", choices=("ppo", "sac"), default="ppo")
+    tr.add_argument("--vehicle", required=True, help="vehicle name or TOML path")
+    tr.add_argument("--scenes", type=_scenes, default=["random"], help="comma-separated scenes")
+    tr.add_argument("--steps", type=int, required=True, help="total env steps")
+    tr.add_argument("--out", type=Path, required=True, help="run folder (resumed if it exists)")
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--n-envs", type=int, default=0, help="parallel envs (default: CPU count)")
+    tr.add_argument("--lidar", default=None, help="LiDAR preset (default hdl32)")
+    tr.add_argument("--eval-every", type=int, default=None, help="env steps between evaluations")
+    tr.add_argument("--eval-episodes", type=int, default=None, help="episodes per scene and eval")
+    tr.add_argument("--checkpoint-every", type=int, default=None, help="env steps between saves")
+    tr.add_argument(
+        "--update-threads",
+        type=int,
+        default=None,
+        help="torch threads of the PPO updates (default: one per core; 1 on a shared machine)",
+    )
+    tr.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        help="TOML file of more TrainConfig fields (flags given here override it)",
+    )
+    tr.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    ev = sub.add_parser("eval", help="success / rollover / collision rates of a saved policy")
+    ev.add_argument("--policy", type=Path, required=True, help="policy folder")
+    ev.add_argument("--vehicle", required=True, help="vehicle name or TOML path")
+    ev.add_argument("--scenes", type=_scenes, default=["random"], help="comma-separated scenes")
+    ev.add_argument("--episodes", type=int, default=10, help="episodes per scene")
+    ev.add_argument("--seed", type=int, default=0, help="reset seed of the first episode")
+    ev.add_argument("--split", choices=("test", "train"), default="test")
+    ev.add_argument("--lidar", default=None, help="LiDAR preset (default: the policy's)")
+    ev.add_argument(
+        "--time-limit-s", type=float, default=None, help="episode time limit (default: the env's)"
+    )
+    ev.add_argument("--json", type=Path, default=None, help="also write the results as JSON")
+    ev.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return ap
+
+
+def _train(args: argparse.Namespace) -> int:
+    from scate_gym.config import load_toml
+    from scate_model.rl.train import make_train_config, train
+
+    data: dict[str, Any] = load_toml(args.config) if args.config is not None else {}
+    flags = {
+        "algo": args.algo,
+        "vehicle": args.vehicle,
+        "scenes": args.scenes,
+        "steps": args.steps,
+        "n_envs": args.n_envs,
+        "lidar": args.lidar,
+        "eval_every_steps": args.eval_every,
+        "eval_episodes": args.eval_episodes,
+        "checkpoint_every_steps": args.checkpoint_every,
+        "update_threads": args.update_threads,
+    }
+    config = make_train_config(data, **{k: v for k, v in flags.items() if v is not None})
+    path = train(
+        config,
+        seed=args.seed,
+        out=args.out,
+        progress=not args.no_progress,
+        log=lambda line: print(line, file=sys.stderr, flush=True),
+    )
+    print(f"wrote {path}; learning curve {args.out / 'learning_curve.png'}")
+    return 0
+
+
+def _eval(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from scate_gym.vehicle import load_vehicle
+    from scate_model.rl.agent import RLAgent
+    from scate_model.rl.train import evaluate
+
+    if args.episodes < 1:
+        raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
+    vehicle = load_vehicle(args.vehicle)
+    agent = RLAgent(args.policy, vehicle=vehicle)
+    lidar = args.lidar or agent.manifest["config"]["lidar"]
+    bar = tqdm(
+        total=args.episodes * len(args.scenes),
+        unit="episode",
+        desc="eval",
+        disable=args.no_progress,
+        dynamic_ncols=True,
+    )
+    try:
+        results = evaluate(
+            agent,
+            vehicle=args.vehicle,
+            scenes=args.scenes,
+            episodes=args.episodes,
+            lidar=lidar,
+            seed=args.seed,
+            split=args.split,
+            env_kwargs={"time_limit_s": args.time_limit_s},
+            progress=bar.update,
+        )
+    finally:
+        bar.close()
+    print(f"policy={args.policy} vehicle={vehicle.name} split={args.split} lidar={lidar}")
+    header = ("scene", "episodes", "success", "rollover", "collision", "return", "t_goal s")
+    rows = [
+        (
+            r.scene,
+            str(r.episodes),
+            f"{r.success_rate:.2f}",
+            f"{r.rollover_rate:.2f}",
+            f"{r.collision_rate:.2f}",
+            f"{r.mean_return:.1f}",
+            "-" if r.mean_time_to_goal_s is None else f"{r.mean_time_to_goal_s:.1f}",
+        )
+        for r in results
+    ]
+    widths = [max(len(h), *(len(row[i]) for row in rows)) for i, h in enumerate(header)]
+    for row in (header, tuple("-" * w for w in widths), *rows):
+        print(
+            "  ".join(
+                c.rjust(w) if i else c.ljust(w)
+                for i, (c, w) in enumerate(zip(row, widths, strict=True))
+            )
+        )
+    if args.json is not None:
+        from scate_model.rl.train import write_json_atomic
+
+        write_json_atomic(
+            args.json,
+            {
+                "policy": str(args.policy),
+                "vehicle": vehicle.name,
+                "split": args.split,
+                "lidar": lidar,
+                "seed": args.seed,
+                "time_limit_s": args.time_limit_s,
+                "results": [r.as_dict() for r in results],
+            },
+        )
+        print(f"wrote {args.json}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        _require_sb3()
+        return _train(args) if args.command == "train" else _eval(args)
+    except (ValueError, FileNotFoundError, DependencyNotInstalled) as exc:
+        print(f"scate-rl {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

@@ -1,0 +1,330 @@
+"""``train(config, data, *, generator) -> Checkpoint``: ScaTE and its baselines.
+
+Loss (paper eq. 8), over the points of a batch of crops::
+
+    L = mean over labelled (positive point, wheel) pairs of REG        (Gaussian NLL, eq. 3)
+      + CLS(method)
+
+    scate      mean over positives of ||g(x) - C_p||^2 + mean over unlabeled of CE (eqs. 4-7)
+    svdd       mean over positives of ||g(x) - C_p||^2                 (one-class Deep SVDD)
+    soft_svdd  R^2 + mean over positives of max(0, d^2 - R^2) / nu     (soft-boundary SVDD)
+    nnpu       pi R_p^+ + max(0, R_u^- - pi R_p^-)                      (non-negative PU risk)
+
+The positive centre C_p is fixed at the normalised mean embedding of the first batch's positives
+(as Deep SVDD fixes it). soft_svdd's R^2 is 0 during a warm-up, then the (1 - nu) quantile of the
+positives' d^2, refreshed every 50 steps (Ruff et al.'s line search).
+
+Everything random comes from ``generator`` (model init, crops, augmentation, dropout, the random
+sub-sampling): the same generator state gives the same checkpoint, bitwise, on the same machine.
+With ``out_dir``, a resumable checkpoint ``last.pt`` is written every ``checkpoint_every`` steps
+with the optimiser and RNG states, ``losses.csv`` with every step's losses, and at the end
+``model.pt`` (weights and metadata only) and ``losses.png``; rerunning with the same arguments
+continues from ``last.pt``.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from scate_gym.collect.dataset import atomic_write_bytes
+from scate_model.checkpoint import (
+    Checkpoint,
+    CheckpointError,
+    load_checkpoint,
+    manifest_hash,
+    save_checkpoint,
+)
+from scate_model.config import TrainConfig
+from scate_model.data import Crop, TrainingData
+from scate_model.losses import (
+    gaussian_nll,
+    nnpu_risk,
+    prototype_cross_entropy,
+    sinkhorn,
+    soft_svdd_loss,
+    squared_distance,
+)
+from scate_model.model import ScaTENet
+from scate_model.neighbours import collate
+
+__all__ = ["LOSS_COLUMNS", "Batch", "build_model", "compute_losses", "make_batch", "train"]
+
+LOSS_COLUMNS = ("step", "total", "reg", "cls", "svdd", "ce", "lr")
+
+
+@dataclass
+class Batch:
+    """Collated crops: ``levels`` plus ``positive`` (B, N) bool, ``target`` (B, N, W),
+    ``state`` (B, N, W, S)."""
+
+    levels: Any
+    positive: torch.Tensor
+    target: torch.Tensor
+    state: torch.Tensor
+
+    def to(self, device: torch.device | str) -> Batch:
+        return Batch(
+            self.levels.to(device),
+            self.positive.to(device),
+            self.target.to(device),
+            self.state.to(device),
+        )
+
+
+def make_batch(crops: list[Crop]) -> Batch:
+    return Batch(
+        levels=collate([c.levels for c in crops]),
+        positive=torch.from_numpy(np.stack([c.positive for c in crops])),
+        target=torch.from_numpy(np.stack([c.target for c in crops])),
+        state=torch.from_numpy(np.stack([c.state for c in crops])),
+    )
+
+
+def draw_crops(data: TrainingData, config: TrainConfig, rng: np.random.Generator) -> list[Crop]:
+    """``batch_size`` crops; redrawn (up to 20 times) until the batch holds a positive."""
+    m = config.model
+    for _ in range(20):
+        crops = [
+            data.crop(
+                rng,
+                crop_points=config.crop_points,
+                num_levels=len(m.widths),
+                sub_ratio=m.sub_ratio,
+                k=m.k_neighbours,
+                rotate=config.rotate,
+                scale_range=config.scale_range,
+                centre_jitter_m=config.centre_jitter_m,
+            )
+            for _ in range(config.batch_size)
+        ]
+        if any(c.positive.any() for c in crops):
+            return crops
+    raise ValueError("20 batches in a row without a positive point: lower centre_jitter_m")
+
+
+def build_model(config: TrainConfig, num_wheels: int, seed: int) -> ScaTENet:
+    """A freshly initialised network; weights drawn from ``seed`` without touching torch's
+    global RNG state (it is forked and restored)."""
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        net = ScaTENet(config.model, num_wheels, config.method)
+    if config.method == "soft_svdd":
+        net.radius2.fill_(0.0)
+    return net
+
+
+def compute_losses(
+    net: ScaTENet, config: TrainConfig, batch: Batch, step: int
+) -> dict[str, torch.Tensor]:
+    """Losses of one batch (see the module docstring); ``total`` is back-propagated."""
+    x = net.features(batch.levels)
+    pos = batch.positive
+    zero = x.new_zeros(())
+    # regression: each wheel only where it has a label
+    nll_sum, count = zero, 0
+    for w in range(net.num_wheels):
+        mask = torch.isfinite(batch.target[..., w])
+        if mask.any():
+            mean, std = net.regress(x[mask], batch.state[..., w, :][mask], w)
+            nll_sum = nll_sum + gaussian_nll(mean, std, batch.target[..., w][mask]).sum()
+            count += int(mask.sum())
+    reg = nll_sum / max(count, 1)
+    svdd, ce = zero, zero
+    if not pos.any():
+        raise ValueError("a training batch without positive points")
+    if config.method == "nnpu":
+        logits = net.embed(x)
+        cls, _ = nnpu_risk(
+            logits[pos], logits[~pos], config.class_prior, config.nnpu_beta, config.nnpu_gamma
+        )
+    else:
+        z = net.embed(x)
+        zp = z[pos]
+        if not bool(net.centre_set):
+            with torch.no_grad():
+                net.centre.copy_(F.normalize(zp.mean(dim=0), dim=0))
+                net.centre_set.fill_(True)
+        d2 = squared_distance(zp, net.centre)
+        if config.method == "soft_svdd":
+            if step >= config.radius_warmup_steps and step % 50 == 0:
+                with torch.no_grad():
+                    net.radius2.copy_(torch.quantile(d2.detach(), 1.0 - config.nu))
+            svdd = soft_svdd_loss(d2, net.radius2, config.nu)
+        else:
+            svdd = d2.mean()
+        cls = svdd
+        if config.method == "scate":
+            m = net.config
+            feats = z[~pos] if m.cluster_features == "embedding" else F.normalize(x[~pos], dim=-1)
+            scores = feats @ F.normalize(net.prototypes, dim=1).T
+            assignment = sinkhorn(scores, m.temperature, m.sinkhorn_iters)
+            if m.assignment == "hard":
+                assignment = F.one_hot(assignment.argmax(dim=1), m.num_prototypes).to(scores)
+            ce = prototype_cross_entropy(scores, assignment, m.temperature)
+            cls = svdd + ce
+    total = config.regression_weight * reg + cls
+    return {"total": total, "reg": reg.detach(), "cls": cls.detach(), "svdd": svdd, "ce": ce}
+
+
+def _meta(data: TrainingData, step: int) -> dict[str, Any]:
+    import scate_gym
+
+    return {
+        "vehicle": data.manifest["vehicle"],
+        "scene": data.manifest["config"]["scene"],
+        "dataset": {"folder": str(data.folder), "manifest_sha256": manifest_hash(data.manifest)},
+        "dataset_schema_version": data.manifest["schema_version"],
+        "num_wheels": data.num_wheels,
+        "static_wheel_load_n": data.static_wheel_load_n,
+        "top_speed_mps": data.top_speed_mps,
+        "voxel_m": data.voxel_m,
+        "step": step,
+        "package_version": scate_gym.__version__,
+    }
+
+
+def _write_csv(path: Path, history: list[list[float]]) -> None:
+    buf = io.StringIO()
+    writer = csv.writer(buf)
+    writer.writerow(LOSS_COLUMNS)
+    for row in history:
+        writer.writerow([int(row[0])] + [f"{v:.6g}" for v in row[1:]])
+    atomic_write_bytes(path, buf.getvalue().encode())
+
+
+def plot_losses(history: list[list[float]], path: Path, title: str) -> None:
+    """Loss curves (total, regression, classification) as a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    h = np.asarray(history, dtype=np.float64)
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for col, name in ((1, "total"), (2, "regression NLL"), (3, "classification")):
+        y = h[:, col]
+        win = max(1, len(y) // 40)
+        smooth = np.convolve(y, np.ones(win) / win, mode="valid")
+        ax.plot(h[win - 1 :, 0], smooth, label=name)
+    ax.set_xlabel("step")
+    ax.set_ylabel("loss (moving average)")
+    ax.set_title(title)
+    ax.legend()
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def train(
+    config: TrainConfig,
+    data: TrainingData,
+    *,
+    generator: torch.Generator,
+    out_dir: str | Path | None = None,
+    device: str = "cpu",
+    progress: bool = True,
+) -> Checkpoint:
+    """Train one model; see the module docstring.
+
+    Args:
+        config: what to train.
+        data: the vehicle's PU training data.
+        generator: the only source of randomness.
+        out_dir: where ``last.pt``, ``model.pt``, ``losses.csv`` and ``losses.png`` go (and
+            where a resumed run finds ``last.pt``); ``None`` keeps everything in memory.
+        device: ``"cpu"`` or ``"cuda"``.
+        progress: show a progress bar.
+
+    Raises:
+        CheckpointError: ``out_dir`` holds a run with another config or dataset.
+    """
+    from tqdm.auto import tqdm
+
+    out = Path(out_dir) if out_dir is not None else None
+    data_hash = manifest_hash(data.manifest)
+    seeds = torch.randint(0, 2**62, (2,), generator=generator).tolist()
+    net = build_model(config, data.num_wheels, seeds[0])
+    rng = np.random.default_rng(seeds[1])
+    optimiser = torch.optim.Adam(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    history: list[list[float]] = []
+    start = 0
+    if out is not None and (out / "last.pt").exists():
+        last = load_checkpoint(out / "last.pt")
+        if last.config != config or last.meta["dataset"]["manifest_sha256"] != data_hash:
+            raise CheckpointError(
+                f"{out / 'last.pt'} belongs to another run (config or dataset differ); choose "
+                "another --out or delete that folder"
+            )
+        assert last.train_state is not None
+        net.load_state_dict(last.model)
+        optimiser.load_state_dict(last.train_state["optimiser"])
+        rng.bit_generator.state = json.loads(last.train_state["numpy_rng"])
+        generator.set_state(last.train_state["torch_rng"])
+        history = [list(r) for r in last.train_state["history"]]
+        start = int(last.meta["step"])
+    net.to(device)
+    net.train()
+    dropout_gen = generator if device == "cpu" else None
+    net.set_generator(dropout_gen)
+
+    def lr_at(step: int) -> float:
+        return config.lr * config.lr_decay ** (step // 50)
+
+    def snapshot(step: int, with_state: bool) -> Checkpoint:
+        state = None
+        if with_state:
+            state = {
+                "optimiser": optimiser.state_dict(),
+                "numpy_rng": json.dumps(rng.bit_generator.state),
+                "torch_rng": generator.get_state(),
+                "history": [list(map(float, r)) for r in history],
+            }
+        model_state = {k: v.detach().cpu().clone() for k, v in net.state_dict().items()}
+        return Checkpoint(config, _meta(data, step), model_state, state)
+
+    bar = tqdm(
+        total=config.steps,
+        initial=start,
+        disable=not progress,
+        desc=f"{config.method} {data.vehicle_name}",
+    )
+    try:
+        for step in range(start, config.steps):
+            for group in optimiser.param_groups:
+                group["lr"] = lr_at(step)
+            batch = make_batch(draw_crops(data, config, rng)).to(device)
+            losses = compute_losses(net, config, batch, step)
+            optimiser.zero_grad(set_to_none=True)
+            losses["total"].backward()
+            optimiser.step()
+            row = [float(step)] + [
+                float(losses[k].detach()) for k in ("total", "reg", "cls", "svdd", "ce")
+            ]
+            history.append([*row, lr_at(step)])
+            bar.update(1)
+            bar.set_postfix(loss=f"{row[1]:.3f}")
+            done = step + 1
+            if out is not None and (done % config.checkpoint_every == 0 or done == config.steps):
+                save_checkpoint(out / "last.pt", snapshot(done, with_state=True))
+                _write_csv(out / "losses.csv", history)
+    finally:
+        bar.close()
+    net.set_generator(None)
+    final = snapshot(config.steps, with_state=False)
+    if out is not None:
+        save_checkpoint(out / "model.pt", final)
+        _write_csv(out / "losses.csv", history)
+        plot_losses(history, out / "losses.png", f"{config.method} on {data.vehicle_name}")
+    return final

@@ -1,0 +1,79 @@
+"""Collect a small scene with the simulator, train ScaTE on it in well under a minute, evaluate.
+
+The tiny LiDAR and network keep this fast; the evaluation runs on the collected scene itself
+(every obstacle point is unlabeled in training, so its class is still unseen), which is what a
+smoke-sized end-to-end check can afford. The shipped models are evaluated on the separate
+``eval`` scene (benchmarks/results/model/).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from scate_gym.collect.pipeline import CollectConfig, collect
+from scate_gym.collect.runner import RunConfig
+from scate_model.cli import eval as eval_cli
+from scate_model.cli import train as train_cli
+from scate_model.data import TrainingData
+from scate_model.evaluate import evaluate
+from scate_model.predictor import Predictor
+from scate_model.train import train
+from tests.scate_gym.collect.conftest import SMALL_SCENE
+from tests.scate_model.conftest import tiny_config
+
+
+@pytest.fixture(scope="module")
+def small_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("e2e")
+    scene = root / "small.toml"
+    scene.write_text(SMALL_SCENE)
+    config = CollectConfig(
+        vehicle="compact_car",
+        scene=str(scene),
+        runs=2,
+        lidar="tiny",
+        run=RunConfig(duration_s=30.0),
+        tile_m=12.0,
+        margin_m=3.0,
+    )
+    collect(config, root / "data", progress=False)
+    return root / "data"
+
+
+def test_tiny_end_to_end_run_separates_obstacles(small_dataset: Path) -> None:
+    data = TrainingData(small_dataset)
+    config = tiny_config("scate", steps=120, crop_points=1024, batch_size=2)
+    ckpt = train(config, data, generator=torch.Generator().manual_seed(0), progress=False)
+    result, cloud = evaluate(Predictor(ckpt), data)
+    assert result.auroc >= 0.8, result
+    assert result.reg_pairs > 0 and result.reg_coverage_1sigma > 0.3
+
+
+def test_train_and_eval_commands(small_dataset: Path, tmp_path: Path, capsys) -> None:
+    config = tmp_path / "c.toml"
+    config.write_text(
+        "steps = 3\nbatch_size = 2\ncrop_points = 1024\n"
+        "[model]\nwidths = [8, 16, 32]\nk_neighbours = 8\nfeature_dim = 16\nembed_dim = 8\n"
+    )
+    ckpt = tmp_path / "ck" / "nnpu.pt"
+    argv = ["--data", str(small_dataset), "--method", "nnpu", "--out", str(ckpt)]
+    assert train_cli.main([*argv, "--config", str(config), "--quiet"]) == 0
+    assert ckpt.exists() and (tmp_path / "ck" / "nnpu.run" / "losses.csv").exists()
+    out = tmp_path / "eval"
+    assert eval_cli.main(["--ckpt", str(ckpt), "--data", str(small_dataset), "--out", str(out),
+                          "--quiet"]) == 0
+    table = (out / "table_I.md").read_text()
+    assert "| nnpu |" in table and "compact_car AUROC" in table
+    rows = json.loads((out / "results.json").read_text())["results"]
+    assert rows[0]["method"] == "nnpu" and 0.0 <= rows[0]["auroc"] <= 1.0
+    assert (out / "compact_car_nnpu.png").stat().st_size > 10_000
+    # bad input: a typo in the config, a dataset folder that is not one
+    config.write_text("stpes = 3\n")
+    assert train_cli.main([*argv, "--config", str(config)]) == 2
+    assert "stpes" in capsys.readouterr().err
+    assert train_cli.main(["--data", str(tmp_path), "--method", "scate", "--out", str(ckpt)]) == 2
+    assert "not a scate-collect dataset" in capsys.readouterr().err

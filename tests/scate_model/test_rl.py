@@ -1,0 +1,214 @@
+"""``scate_model.rl``: a short vectorised PPO run, resume, save/load, and refused policies."""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+import scate_gym  # noqa: F401 - registers the environments
+from scate_gym.env import OUTCOMES
+from scate_gym.observations import BevEncoder
+from scate_gym.vehicle import load_vehicle
+from scate_model.rl.agent import PolicyMismatchError, RLAgent
+from scate_model.rl.cli import main as cli_main
+from scate_model.rl.features import BevExtractor
+from scate_model.rl.train import (
+    _build_model,
+    make_env,
+    make_train_config,
+    save_policy,
+    train,
+)
+
+SMALL = {
+    "vehicle": "compact_car",
+    "scenes": ["scenario_1"],
+    "lidar": "tiny",
+    "n_envs": 2,
+    "n_steps": 64,
+    "batch_size": 64,
+    "n_epochs": 2,
+    "eval_episodes": 1,
+    "eval_every_steps": 128,
+    "checkpoint_every_steps": 128,
+    "time_limit_s": 4.0,
+}
+
+
+def quarter_channel(bev, vehicle):
+    """An extra-channel factory (by import string): one channel of 0.25 everywhere."""
+    h, w = bev.cells
+
+    def hook(obs, info):
+        return np.full((1, h, w), 0.25, np.float32)
+
+    return hook, ("quarter",)
+
+
+def _rows(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A 256-step PPO run on 2 SubprocVecEnv workers (forkserver)."""
+    out = tmp_path_factory.mktemp("rl") / "ppo"
+    config = make_train_config(SMALL, steps=256, vec_env="subproc")
+    path = train(config, seed=3, out=out, progress=False)
+    assert path == out / "policy.zip"
+    return out
+
+
+def _raw_observations(n: int = 12) -> list[tuple[dict, dict]]:
+    env = gym.make("ScaTE-OffRoad-v0", scene="scenario_1", lidar="tiny")
+    rng = np.random.default_rng(0)
+    try:
+        obs, info = env.reset(seed=5)
+        out = [(obs, info)]
+        for _ in range(n - 1):
+            obs, _, terminated, truncated, info = env.step(rng.uniform(-1, 1, 2).astype(np.float32))
+            out.append((obs, info))
+            if terminated or truncated:
+                obs, info = env.reset()
+    finally:
+        env.close()
+    return out
+
+
+def test_training_run_writes_every_artefact(run_dir: Path) -> None:
+    manifest = json.loads((run_dir / "manifest.json").read_text())
+    assert manifest["status"] == "done" and manifest["timesteps"] >= 256
+    assert manifest["seed"] == 3 and manifest["vehicle"]["name"] == "compact_car"
+    assert manifest["obs_layout"]["bev"]["shape"] == [4, 64, 64]
+    assert manifest["env"]["train_reset_seeds"]["env1"]["first_seed"] == 4
+    assert manifest["versions"]["stable-baselines3"]
+    for name in ("policy.zip", "checkpoints/last.zip", "learning_curve.png"):
+        assert (run_dir / name).stat().st_size > 0
+    evals = _rows(run_dir / "eval.csv")
+    assert [int(r["timesteps"]) for r in evals] == [128, 256]
+    assert all(0.0 <= float(r["success_rate"]) <= 1.0 for r in evals)
+    train_rows = _rows(run_dir / "train.csv")
+    assert train_rows, "4 s episodes: some must have ended in 128 steps per env"
+    assert {r["outcome"] for r in train_rows} <= set(OUTCOMES)
+
+
+def test_resume_continues_from_the_checkpoint(run_dir: Path, tmp_path: Path) -> None:
+    out = tmp_path / "resumed"
+    shutil.copytree(run_dir, out)
+    before = len(_rows(out / "train.csv"))
+    config = make_train_config(SMALL, steps=384, vec_env="dummy")  # vec_env may change
+    train(config, seed=3, out=out, progress=False)
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["status"] == "done" and manifest["timesteps"] == 384
+    steps = [int(r["timesteps"]) for r in _rows(out / "train.csv")]
+    assert len(steps) >= before and steps == sorted(steps)
+    assert [int(r["timesteps"]) for r in _rows(out / "eval.csv")] == [128, 256, 384]
+    with pytest.raises(ValueError, match=r"differs in: vehicle"):
+        train(make_train_config(SMALL, steps=384, vehicle="suv"), seed=3, out=out)
+    with pytest.raises(ValueError, match=r"seed: saved 3, wanted 4"):
+        train(make_train_config(SMALL, steps=384), seed=4, out=out)
+
+
+def test_save_load_round_trip_gives_the_same_actions(tmp_path: Path) -> None:
+    config = make_train_config(SMALL, steps=64, n_envs=1, vec_env="dummy")
+    venv = DummyVecEnv([lambda: make_env(config, "scenario_1")])
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # a few tiny batches: more threads only wait on busy cores
+    try:
+        model = _build_model(config, venv, seed=0)
+        model.learn(64)
+    finally:
+        venv.close()
+        torch.set_num_threads(threads)
+    assert isinstance(model.policy.features_extractor, BevExtractor)
+    save_policy(model, tmp_path, config=config, seed=0)
+    in_memory = RLAgent.from_model(model, BevEncoder(config.bev))
+    loaded = RLAgent(tmp_path, vehicle=load_vehicle("compact_car"))
+    actions = []
+    for obs, info in _raw_observations():
+        a, b = in_memory.act(obs, info), loaded.act(obs, info)
+        assert a.dtype == np.float32 and a.shape == (2,) and np.isfinite(a).all()
+        np.testing.assert_array_equal(a, b)
+        actions.append(a)
+    assert np.ptp(np.array(actions), axis=0).max() > 0  # the actions depend on the observation
+
+
+def test_policy_for_another_vehicle_or_layout_is_refused(run_dir: Path, tmp_path: Path) -> None:
+    with pytest.raises(PolicyMismatchError, match=r"vehicle 'compact_car', asked to drive 'suv'"):
+        RLAgent(run_dir, vehicle=load_vehicle("suv"))
+    with pytest.raises(PolicyMismatchError, match=r"bev\.shape: saved \[4, 64, 64\]"):
+        RLAgent(run_dir, bev={"cells": [32, 32]})
+    with pytest.raises(PolicyMismatchError, match=r"extra BEV channels \[\], got \['cost'\]"):
+        RLAgent(run_dir, extra_channels=lambda o, i: None, extra_channel_names=["cost"])
+    edited = tmp_path / "edited"
+    shutil.copytree(run_dir, edited)
+    manifest = json.loads((edited / "manifest.json").read_text())
+    manifest["obs_layout"]["bev"]["channels"] = ["max_height", "seen", "density", "min_height"]
+    (edited / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(PolicyMismatchError, match=r"bev\.channels: saved"):
+        RLAgent(edited)
+    agent = RLAgent.for_vehicle(load_vehicle("compact_car"), policy=run_dir)
+    obs, info = _raw_observations(1)[0]
+    assert np.isfinite(agent.act(obs, info)).all()
+
+
+def test_cli_eval_reports_rates_and_rejects_a_mismatch(
+    run_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    args = ["eval", "--policy", str(run_dir), "--scenes", "scenario_1", "--no-progress"]
+    assert cli_main([*args, "--vehicle", "suv"]) == 2
+    assert "trained for vehicle 'compact_car'" in capsys.readouterr().err
+    result = tmp_path / "eval.json"
+    more = ["--episodes", "2", "--time-limit-s", "3", "--json", str(result)]
+    assert cli_main([*args, "--vehicle", "compact_car", *more]) == 0
+    data = json.loads(result.read_text())
+    (row,) = data["results"]
+    assert row["episodes"] == 2 and sum(row["outcomes"].values()) == 2
+    assert row["seeds"] == [0, 1]
+    assert "success" in capsys.readouterr().out
+
+
+def test_bad_train_config_is_rejected(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="valid keys"):
+        make_train_config({"stepz": 10})
+    with pytest.raises(ValueError, match="unknown vehicle"):
+        train(make_train_config(SMALL, vehicle="tank"), seed=0, out=tmp_path / "x")
+    assert not (tmp_path / "x").exists()
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "notes.txt").write_text("mine")
+    with pytest.raises(ValueError, match="not a scate-rl run"):
+        train(make_train_config(SMALL), seed=0, out=tmp_path / "other")
+    assert (tmp_path / "other" / "notes.txt").read_text() == "mine"
+
+
+def test_extra_channel_factory_trains_saves_and_reloads(tmp_path: Path) -> None:
+    spec = "tests.scate_model.test_rl:quarter_channel"
+    config = make_train_config(
+        SMALL, steps=32, n_envs=1, n_steps=32, batch_size=32, extra_channels=spec
+    )
+    env = make_env(config, "scenario_1")
+    venv = DummyVecEnv([lambda: env])
+    try:
+        obs, _ = env.reset(seed=0)
+        assert obs["bev"].shape == (5, 64, 64) and (obs["bev"][4] == 64).all()
+        model = _build_model(config, venv, seed=0)
+    finally:
+        venv.close()
+    save_policy(model, tmp_path, config=config, seed=0)
+    agent = RLAgent(tmp_path)  # rebuilds the hook from the manifest's import string
+    assert agent.encoder.channel_names[-1] == "quarter"
+    raw, info = _raw_observations(1)[0]
+    assert np.isfinite(agent.act(raw, info)).all()
+    with pytest.raises(PolicyMismatchError, match=r"extra BEV channels \['quarter'\], got \['x'\]"):
+        RLAgent(tmp_path, extra_channels=lambda o, i: None, extra_channel_names=["x"])
+    with pytest.raises(ValueError, match="cannot load extra_channels"):
+        make_env(make_train_config(SMALL, extra_channels="tests.nowhere:f"), "scenario_1")

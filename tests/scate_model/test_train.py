@@ -1,0 +1,231 @@
+"""Data pipeline, network, training, checkpoints and their bad inputs, on a synthetic dataset."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from scate_model.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from scate_model.config import METHODS, TrainConfig, load_train_config
+from scate_model.data import DataError, TrainingData
+from scate_model.predictor import PredictionError, Predictor
+from scate_model.train import build_model, compute_losses, make_batch, train
+from tests.scate_model.conftest import (
+    TINY_MODEL,
+    synthetic_cloud,
+    tiny_config,
+    write_synthetic_dataset,
+)
+
+
+def _crops(data: TrainingData, config: TrainConfig, n: int, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    m = config.model
+    return [
+        data.crop(
+            rng,
+            crop_points=config.crop_points,
+            num_levels=len(m.widths),
+            sub_ratio=m.sub_ratio,
+            k=m.k_neighbours,
+            rotate=True,
+            scale_range=(0.9, 1.1),
+        )
+        for _ in range(n)
+    ]
+
+
+def test_crops_are_centred_fixed_size_and_labelled(synthetic_dataset: Path) -> None:
+    data = TrainingData(synthetic_dataset)
+    config = tiny_config()
+    for crop in _crops(data, config, 3):
+        xyz = crop.levels.xyz[0]
+        assert xyz.shape == (1024, 3)
+        assert np.linalg.norm(xyz[:, :2], axis=1).min() < 0.2  # centred on a track point
+        assert [len(x) for x in crop.levels.xyz] == [1024, 256, 64]
+        assert crop.levels.neighbours[0].shape == (1024, 8)
+        assert crop.positive.any()
+        # labels exactly where positive; state finite everywhere
+        assert (np.isfinite(crop.target).any(axis=1) == crop.positive).all()
+        assert np.isfinite(crop.state).all()
+        # heading rotated with the points: cos^2 + sin^2 = 1
+        labelled = np.isfinite(crop.target)
+        assert np.allclose(np.linalg.norm(crop.state[labelled][:, 1:], axis=1), 1.0, atol=1e-5)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_model_overfits_one_tiny_batch(synthetic_dataset: Path, method: str) -> None:
+    data = TrainingData(synthetic_dataset)
+    config = tiny_config(
+        method, model=TINY_MODEL.__class__(**{**TINY_MODEL.__dict__, "dropout": 0.0})
+    )
+    batch = make_batch(_crops(data, config, 2))
+    net = build_model(config, data.num_wheels, seed=0)
+    opt = torch.optim.Adam(net.parameters(), lr=0.01)
+    first = None
+    for step in range(60):
+        losses = compute_losses(net, config, batch, step)
+        if first is None:
+            first = {k: float(v) for k, v in losses.items()}
+        opt.zero_grad()
+        losses["total"].backward()
+        opt.step()
+    last = {k: float(v) for k, v in compute_losses(net, config, batch, 60).items()}
+    assert last["reg"] < first["reg"] - 0.5
+    assert last["total"] < first["total"]
+
+
+def test_training_is_reproducible_and_checkpoint_round_trips(
+    synthetic_dataset: Path, tmp_path: Path
+):
+    data = TrainingData(synthetic_dataset)
+    config = tiny_config(steps=6, checkpoint_every=3)
+    a = train(config, data, generator=torch.Generator().manual_seed(3), progress=False)
+    b = train(config, data, generator=torch.Generator().manual_seed(3), progress=False)
+    c = train(config, data, generator=torch.Generator().manual_seed(4), progress=False)
+    assert all(torch.equal(a.model[k], b.model[k]) for k in a.model)
+    assert not all(torch.equal(a.model[k], c.model[k]) for k in a.model)
+    path = tmp_path / "model.pt"
+    save_checkpoint(path, a)
+    loaded = load_checkpoint(path, method="scate", vehicle="suv")
+    assert loaded.config == a.config and loaded.meta == a.meta
+    assert all(torch.equal(a.model[k], loaded.model[k]) for k in a.model)
+    assert all(a.model[k].dtype == loaded.model[k].dtype for k in a.model)
+
+
+def test_interrupted_training_resumes_to_the_same_weights(synthetic_dataset: Path, tmp_path: Path):
+    data = TrainingData(synthetic_dataset)
+    config = tiny_config(steps=8, checkpoint_every=4)
+    full = train(
+        config,
+        data,
+        generator=torch.Generator().manual_seed(5),
+        out_dir=tmp_path / "a",
+        progress=False,
+    )
+    # a run stopped after 4 steps (its last.pt at step 4), then resumed with the same arguments
+    short = config.replace(steps=4)
+    train(
+        short,
+        data,
+        generator=torch.Generator().manual_seed(5),
+        out_dir=tmp_path / "b",
+        progress=False,
+    )
+    ck = load_checkpoint(tmp_path / "b" / "last.pt")
+    save_checkpoint(
+        tmp_path / "b" / "last.pt", ck.__class__(config, ck.meta, ck.model, ck.train_state)
+    )
+    resumed = train(
+        config,
+        data,
+        generator=torch.Generator().manual_seed(5),
+        out_dir=tmp_path / "b",
+        progress=False,
+    )
+    assert all(torch.equal(full.model[k], resumed.model[k]) for k in full.model)
+    rows = (tmp_path / "b" / "losses.csv").read_text().splitlines()
+    assert len(rows) == 1 + 8
+    assert (tmp_path / "a" / "losses.png").stat().st_size > 1000
+    # another config in the same folder is refused
+    with pytest.raises(CheckpointError, match="another run"):
+        train(
+            config.replace(lr=0.5),
+            data,
+            generator=torch.Generator().manual_seed(5),
+            out_dir=tmp_path / "b",
+            progress=False,
+        )
+
+
+def test_checkpoint_of_other_method_vehicle_or_schema_is_refused(
+    synthetic_dataset: Path, tmp_path: Path
+):
+    data = TrainingData(synthetic_dataset)
+    ck = train(
+        tiny_config(steps=1), data, generator=torch.Generator().manual_seed(0), progress=False
+    )
+    path = tmp_path / "m.pt"
+    save_checkpoint(path, ck)
+    with pytest.raises(CheckpointError, match="method 'scate', not 'nnpu'"):
+        load_checkpoint(path, method="nnpu")
+    with pytest.raises(CheckpointError, match="vehicle 'suv', not 'compact_car'"):
+        Predictor.from_checkpoint(path, vehicle="compact_car")
+    payload = torch.load(path, weights_only=True)
+    payload["schema_version"] = 99
+    torch.save(payload, tmp_path / "old.pt")
+    with pytest.raises(CheckpointError, match="schema 99"):
+        load_checkpoint(tmp_path / "old.pt")
+    # a pickle that would run code is not loaded
+    import pickle
+
+    class Evil:
+        def __reduce__(self):
+            return (shutil.rmtree, (str(tmp_path / "victim"),))
+
+    (tmp_path / "victim").mkdir()
+    with open(tmp_path / "evil.pt", "wb") as fh:
+        pickle.dump({"format": "scate-checkpoint", "x": Evil()}, fh)
+    with pytest.raises(CheckpointError, match="weights_only"):
+        load_checkpoint(tmp_path / "evil.pt")
+    assert (tmp_path / "victim").exists()
+
+
+def test_bad_datasets_are_named(tmp_path: Path) -> None:
+    cloud = synthetic_cloud()
+    no_pos = dict(cloud, positive=np.zeros_like(cloud["positive"]))
+    for k in ("force_mean_n", "force_peak_n", "imu_peak_z_mps2", "speed_mps", "heading_rad"):
+        no_pos[k] = np.full_like(cloud[k], np.nan)
+    write_synthetic_dataset(tmp_path / "nopos", no_pos)
+    with pytest.raises(DataError, match="no positive points"):
+        TrainingData(tmp_path / "nopos")
+    nan_label = dict(cloud, force_peak_n=np.full_like(cloud["force_peak_n"], np.nan))
+    write_synthetic_dataset(tmp_path / "nan", nan_label)
+    with pytest.raises(DataError, match="NaN labels for every wheel"):
+        TrainingData(tmp_path / "nan")
+    small = {k: (v[:300] if k != "track_xy" else v) for k, v in cloud.items()}
+    write_synthetic_dataset(tmp_path / "small", small)
+    data = TrainingData(tmp_path / "small")
+    with pytest.raises(DataError, match="fewer than crop_points=1024"):
+        _crops(data, tiny_config(), 1)
+
+
+def test_config_rejects_typos_and_too_small_crops(tmp_path: Path) -> None:
+    path = tmp_path / "c.toml"
+    path.write_text('method = "scate"\nstpes = 3\n')
+    with pytest.raises(ValueError, match="stpes"):
+        load_train_config(path)
+    with pytest.raises(ValueError, match="below the 512 points"):
+        tiny_config(crop_points=300)
+    with pytest.raises(ValueError, match="method 'deep' is not one of"):
+        tiny_config("deep")
+
+
+def test_predictor_encodes_any_cloud_and_queries_the_head(synthetic_dataset: Path) -> None:
+    data = TrainingData(synthetic_dataset)
+    ck = train(
+        tiny_config(steps=2), data, generator=torch.Generator().manual_seed(0), progress=False
+    )
+    pred = Predictor(ck)
+    pts = data.tiles[0].points[:5000] + np.array([100.0, -50.0, 3.0], np.float32)
+    feats, score = pred.encode(pts)
+    assert feats.shape == (5000, TINY_MODEL.feature_dim) and score.shape == (5000,)
+    assert torch.isfinite(feats).all() and ((score >= 0) & (score <= 1)).all()
+    f2, _ = pred.encode(pts)
+    assert torch.equal(feats, f2)
+    mean, std = pred.wheel_force(
+        feats[:10], torch.full((10,), 2.0), torch.zeros(10), torch.arange(10) % 4
+    )
+    assert mean.shape == (10,) and (std > 0).all()
+    with pytest.raises(PredictionError, match="at least 512"):
+        pred.encode(pts[:100])
+    bad = pts.copy()
+    bad[3, 1] = np.nan
+    with pytest.raises(PredictionError, match="NaN"):
+        pred.encode(bad)
+    with pytest.raises(PredictionError, match="wheel indices"):
+        pred.wheel_force(feats[:2], torch.ones(2), torch.zeros(2), torch.tensor([0, 7]))
