@@ -7,11 +7,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-__all__ = ["EpisodeLog", "EpisodeMetrics", "summarize"]
+from scate_gym.semantics import SemanticClass
+
+if TYPE_CHECKING:
+    from scate_gym.terrain import Terrain
+
+__all__ = ["EpisodeLog", "EpisodeMetrics", "bump_fraction", "summarize"]
 
 
 @dataclass
@@ -133,3 +138,39 @@ def summarize(log: EpisodeLog) -> EpisodeMetrics:
         total_reward=float(sum(log.rewards)),
         barn_score=barn,
     )
+
+
+def bump_fraction(terrain: Terrain, positions_m: Any) -> float:
+    """Fraction of the path length that lies over BUMP cells of ``terrain``'s class map.
+
+    The path is the polyline through ``positions_m`` ``(N, 2 | 3)`` (world frame [m], e.g. the
+    episode's ``info["position_m"]``, the vehicle's reference point); each segment is cut into
+    pieces of at most half a terrain cell and a piece counts as over a bump where the class of
+    the vertex nearest its midpoint (:meth:`~scate_gym.terrain.Terrain.class_at`) is
+    :attr:`~scate_gym.semantics.SemanticClass.BUMP`. Positions off the map take the class of
+    the nearest edge vertex.
+
+    Returns:
+        A value in [0, 1]; 0 for a path of zero length (fewer than two distinct positions).
+
+    Raises:
+        ValueError: ``positions_m`` is not ``(N, 2 | 3)`` or not finite.
+    """
+    pos = np.asarray(positions_m, dtype=np.float64)
+    if pos.ndim != 2 or pos.shape[1] not in (2, 3):
+        raise ValueError(f"positions_m must have shape (N, 2 | 3), got {pos.shape}")
+    if not np.isfinite(pos).all():
+        raise ValueError("positions_m must be finite")
+    xy = pos[:, :2]
+    seg = np.diff(xy, axis=0)
+    lengths = np.hypot(seg[:, 0], seg[:, 1])
+    total = float(lengths.sum())
+    if total <= 0.0:
+        return 0.0
+    pieces = np.maximum(1, np.ceil(lengths / (0.5 * terrain.cell_size_m))).astype(np.intp)
+    owner = np.repeat(np.arange(len(seg)), pieces)
+    first = np.repeat(np.cumsum(pieces) - pieces, pieces)
+    t = (np.arange(owner.size) - first + 0.5) / pieces[owner]
+    mid = xy[owner] + t[:, None] * seg[owner]
+    over = terrain.class_at(mid[:, 0], mid[:, 1]) == int(SemanticClass.BUMP)
+    return float((lengths[owner] / pieces[owner])[over].sum() / total)

@@ -261,6 +261,8 @@ class SMPPIAgent(_MapAgent):
             )
         self.predictor = predictor
         self.checkpoint = checkpoint
+        self.skipped_scans = 0
+        """Scans the network could not process (too few points), map left unchanged."""
         super().__init__(spec, policy, feature_dim=int(predictor.feature_dim), **kwargs)
 
     def _stability(self) -> Stability | None:
@@ -277,7 +279,15 @@ class SMPPIAgent(_MapAgent):
     def _perceive(self, obs: dict[str, np.ndarray], info: dict[str, Any], xy: np.ndarray) -> None:
         keep = self._valid_points(obs, info)
         pts = np.asarray(info["lidar_points_world"], dtype=np.float32)[keep]
-        self.costmap.integrate(self.predictor, pts)
+        from scate_model.predictor import PredictionError
+
+        try:
+            self.costmap.integrate(self.predictor, pts)
+        except PredictionError:
+            # a scan too sparse for the network (e.g. pointing at the sky after a jump): keep
+            # the map as it was; the planner goes on with what it has seen
+            self.skipped_scans += 1
+            return
         look = self.costmap.lookup(torch.as_tensor(pts[:, :2]))
         self._point_scores = np.where(look.known.numpy(), look.score.numpy(), 0.0)
 

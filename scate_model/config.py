@@ -56,6 +56,16 @@ class ModelConfig:
     prototypes of size ``feature_dim``."""
     assignment: Literal["soft", "hard"] = "soft"
     """Sinkhorn codes used as CE targets: soft (as SwAV) or one-hot argmax (as the paper's A)."""
+    centre_prototype: bool = True
+    """ScaTE: the positive centre C_p is also one of the K prototypes the unlabeled points are
+    clustered onto (the other K - 1 are learned). Unlabeled points like the positives then join
+    C_p's cluster, the rest must form clusters of their own elsewhere on the sphere. ``false``:
+    K free prototypes, C_p only in the SVDD term."""
+    radius_quantile: float = 0.95
+    """scate and svdd: after training, R^2 is set to this quantile of the training positives'
+    d^2 (the sphere that holds that fraction of the vehicle's own contacts), so that 0.5 sits
+    where the positives end; 0 keeps R^2 = 2 (the hemisphere around C_p). soft_svdd uses its
+    own learned R either way."""
     score: Literal["radius", "cosine"] = "radius"
     """Normal score from the squared distance d2 of the unit embedding to the centre:
     ``"radius"`` is 2 ** (-d2 / R2), 0.5 on the sphere of radius R (R2 = 2, the hemisphere
@@ -72,6 +82,8 @@ class ModelConfig:
             raise ValueError(f"num_prototypes must be >= 2, got {self.num_prototypes}")
         if not 0 <= self.dropout < 1:
             raise ValueError(f"dropout must be in [0, 1), got {self.dropout}")
+        if not 0 <= self.radius_quantile < 1:
+            raise ValueError(f"radius_quantile must be in [0, 1), got {self.radius_quantile}")
         if self.temperature <= 0:
             raise ValueError(f"temperature must be > 0, got {self.temperature}")
 

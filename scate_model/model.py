@@ -68,10 +68,23 @@ class ScaTENet(nn.Module):
         self.classifier = _head(d, config.head_hidden, out, config.dropout)
         if method == "scate":
             dim = config.embed_dim if config.cluster_features == "embedding" else d
-            self.prototypes = nn.Parameter(torch.randn(config.num_prototypes, dim) / math.sqrt(dim))
+            free = config.num_prototypes - (1 if self.uses_centre_prototype else 0)
+            self.prototypes = nn.Parameter(torch.randn(free, dim) / math.sqrt(dim))
         self.register_buffer("centre", torch.zeros(config.embed_dim))
         self.register_buffer("radius2", torch.tensor(2.0))
         self.register_buffer("centre_set", torch.tensor(False))
+
+    @property
+    def uses_centre_prototype(self) -> bool:
+        c = self.config
+        return self.method == "scate" and c.centre_prototype and c.cluster_features == "embedding"
+
+    def cluster_prototypes(self) -> torch.Tensor:
+        """(K, D) unit prototypes; row 0 is C_p when ``centre_prototype``."""
+        free = F.normalize(self.prototypes, dim=1)
+        if self.uses_centre_prototype:
+            return torch.cat([self.centre.unsqueeze(0), free], dim=0)
+        return free
 
     def set_generator(self, generator: torch.Generator | None) -> None:
         for m in self.modules():

@@ -7,7 +7,8 @@ upsamples by nearest neighbour and fuses the skip connection. All neighbour, sub
 upsampling indices come precomputed from the data pipeline (:mod:`scate_model.neighbours`, a
 scipy KD-tree), as the official code precomputes them; no compiled extension is needed.
 
-Two deliberate changes. Normalisation is per point (LayerNorm, see :class:`SharedMLP`). The local spatial encoding uses only *relative* geometry (the offset
+Two deliberate changes. Normalisation is per point (LayerNorm, see :class:`SharedMLP`).
+The local spatial encoding uses only *relative* geometry (the offset
 ``p_k - p_i`` and its length) and not the absolute coordinates ``p_i, p_k`` that the original
 10-dim encoding concatenates. A model trained on small crops then applies unchanged to a cloud
 of any extent and any position (the online cost map runs it on whole scans). The input feature

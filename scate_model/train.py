@@ -165,7 +165,7 @@ def compute_losses(
         if config.method == "scate":
             m = net.config
             feats = z[~pos] if m.cluster_features == "embedding" else F.normalize(x[~pos], dim=-1)
-            scores = feats @ F.normalize(net.prototypes, dim=1).T
+            scores = feats @ net.cluster_prototypes().T
             assignment = sinkhorn(scores, m.temperature, m.sinkhorn_iters)
             if m.assignment == "hard":
                 assignment = F.one_hot(assignment.argmax(dim=1), m.num_prototypes).to(scores)
@@ -173,6 +173,29 @@ def compute_losses(
             cls = svdd + ce
     total = config.regression_weight * reg + cls
     return {"total": total, "reg": reg.detach(), "cls": cls.detach(), "svdd": svdd, "ce": ce}
+
+
+@torch.no_grad()
+def calibrate_radius(
+    net: ScaTENet,
+    config: TrainConfig,
+    data: TrainingData,
+    rng: np.random.Generator,
+    device: str,
+    batches: int = 8,
+) -> float:
+    """Set R^2 to the ``radius_quantile`` of the positives' d^2 over ``batches`` fresh
+    batches, in eval mode (no dropout); returns R^2. Uses only positive labels."""
+    net.eval()
+    d2 = []
+    for _ in range(batches):
+        batch = make_batch(draw_crops(data, config, rng)).to(device)
+        z = net.embed(net.features(batch.levels))[batch.positive]
+        d2.append(squared_distance(z, net.centre))
+    r2 = torch.quantile(torch.cat(d2), config.model.radius_quantile).clamp_min(1e-6)
+    net.radius2.copy_(r2)
+    net.train()
+    return float(r2)
 
 
 def _meta(data: TrainingData, step: int) -> dict[str, Any]:
@@ -322,6 +345,8 @@ def train(
     finally:
         bar.close()
     net.set_generator(None)
+    if config.method in ("scate", "svdd") and config.model.radius_quantile > 0:
+        calibrate_radius(net, config, data, rng, device)
     final = snapshot(config.steps, with_state=False)
     if out is not None:
         save_checkpoint(out / "model.pt", final)

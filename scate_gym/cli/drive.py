@@ -3,6 +3,16 @@
 Example::
 
     scate-drive --vehicle compact_car --scene scenario_1 --seed 0 [--record episode.rrd]
+    scate-drive --vehicle compact_car --scene scenario_1 --policy scate [--checkpoint PATH]
+
+Without ``--policy`` or ``--agent`` the driver is the perception-free pure pursuit to the goal.
+``--policy`` picks a navigator of :mod:`scate_model.agents` (Smooth MPPI on a cost map):
+``scate``, ``no_classification``, ``no_regression``, ``wheel_impact`` (learned, from
+``--checkpoint``, default the shipped ``scate_model/checkpoints/<vehicle>/scate.pt``),
+``oracle`` (ground-truth classes and heights), ``geometric`` (slope and roughness of the LiDAR
+height map), or ``pure_pursuit``; with ``--policy`` the run also writes a PNG of the path over the
+terrain with the final cost map (``--png``). ``scate_model`` (and so torch) is imported only for
+those policies. Besides the metrics it prints the fraction of the path length over BUMP cells.
 
 ``--record`` writes the episode to a Rerun file (needs the ``viz`` extra); open it with
 ``scate-view episode.rrd``.
@@ -18,13 +28,39 @@ from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
+import numpy as np
 from gymnasium.error import DependencyNotInstalled
 
 import scate_gym  # noqa: F401 - registers the environments
-from scate_gym.metrics import EpisodeLog, EpisodeMetrics, summarize
+from scate_gym.metrics import EpisodeLog, EpisodeMetrics, bump_fraction, summarize
 from scate_gym.recording import EpisodeRecorder, RecorderConfig, agent_debug, require_rerun
+from scate_gym.semantics import SemanticClass
+from scate_gym.vehicle import VehicleSpec, load_vehicle
 
-__all__ = ["load_agent", "main", "run_episode"]
+__all__ = [
+    "LEARNED_POLICIES",
+    "POLICIES",
+    "load_agent",
+    "main",
+    "make_policy_agent",
+    "run_episode",
+    "run_episode_log",
+]
+
+LEARNED_POLICIES: tuple[str, ...] = ("scate", "no_classification", "no_regression", "wheel_impact")
+"""Policies of :class:`scate_model.agents.SMPPIAgent` (``scate_model.navcost.POLICIES``); all
+use a ``scate`` checkpoint."""
+
+POLICIES: tuple[str, ...] = (*LEARNED_POLICIES, "oracle", "geometric", "pure_pursuit")
+"""What ``--policy`` accepts."""
+
+DEFAULT_AGENT = "scate_gym.agents:PurePursuitAgent"
+"""The driver without ``--agent`` or ``--policy`` (``--policy pure_pursuit``)."""
+
+_MODEL_HINT = (
+    "it needs the scate_model package and torch: install them with "
+    "'pip install -c constraints.txt .' from the repository (or 'pip install scate-gym')"
+)
 
 
 def load_agent(spec: str, vehicle: Any) -> Any:
@@ -51,19 +87,46 @@ def run_episode(
     *,
     record: str | Path | None = None,
     record_config: RecorderConfig | None = None,
+    max_steps: int | None = None,
 ) -> EpisodeMetrics:
-    """Run one episode of ``agent`` on ``env`` from ``reset(seed=seed)``.
+    """Run one episode of ``agent`` on ``env`` from ``reset(seed=seed)`` and score it.
 
     Args:
         record: also write the episode to this Rerun ``.rrd`` file (observations, ``info``,
             actions, rewards and the agent's ``debug()`` output, see
             :mod:`scate_gym.recording`).
         record_config: a :class:`~scate_gym.recording.RecorderConfig` for ``record``.
+        max_steps: stop after this many control steps even if the env has not ended the
+            episode (its outcome then stays ``running``).
 
     Raises:
         gymnasium.error.DependencyNotInstalled: ``record`` is given and rerun-sdk is missing.
     """
+    log = run_episode_log(
+        env, agent, seed, record=record, record_config=record_config, max_steps=max_steps
+    )
+    return summarize(log)
+
+
+def run_episode_log(
+    env: gym.Env,
+    agent: Any,
+    seed: int,
+    *,
+    record: str | Path | None = None,
+    record_config: RecorderConfig | None = None,
+    max_steps: int | None = None,
+) -> EpisodeLog:
+    """:func:`run_episode`, returning the step-by-step :class:`EpisodeLog` instead of its score.
+
+    An agent with a ``terrain`` attribute (``scate_model.agents.OracleAgent``) is given the
+    episode's true terrain (``env.unwrapped.terrain``) after every reset.
+    """
+    if max_steps is not None and max_steps < 1:
+        raise ValueError(f"max_steps must be >= 1, got {max_steps}")
     obs, info = env.reset(seed=seed)
+    if hasattr(agent, "terrain"):
+        agent.terrain = env.unwrapped.terrain
     agent.reset()
     log = EpisodeLog.start(env, info)
     recorder = None
@@ -88,10 +151,61 @@ def run_episode(
             if recorder is not None:
                 recorder.log_step(obs, info, reward=reward)
             done = terminated or truncated
+            if max_steps is not None and len(log.rewards) >= max_steps:
+                done = True
     finally:
         if recorder is not None:
             recorder.close()
-    return summarize(log)
+    return log
+
+
+def make_policy_agent(
+    policy: str,
+    vehicle: VehicleSpec,
+    *,
+    checkpoint: str | Path | None = None,
+    seed: int = 0,
+    smppi: dict[str, Any] | None = None,
+) -> Any:
+    """The agent of ``--policy`` for ``vehicle``; ``scate_model`` is imported here, and only
+    for the SMPPI policies.
+
+    Args:
+        policy: one of :data:`POLICIES`.
+        checkpoint: the learned policies' checkpoint (default: the shipped ``scate`` one of
+            ``vehicle``, :func:`scate_model.shipped.default_checkpoint`).
+        seed: seed of the controller's generator.
+        smppi: fields of ``scate_model.smppi.SMPPIConfig`` (e.g. ``num_samples``, ``horizon``).
+
+    Raises:
+        ValueError: unknown policy; a checkpoint for another vehicle, or unreadable.
+        FileNotFoundError: the checkpoint does not exist (the message says how to make it).
+        ImportError: ``scate_model`` or torch cannot be imported (the message says how to
+            install them).
+    """
+    if policy not in POLICIES:
+        raise ValueError(f"unknown policy {policy!r}; known: {', '.join(POLICIES)}")
+    if policy == "pure_pursuit":
+        return load_agent(DEFAULT_AGENT, vehicle)
+    try:
+        from scate_model import agents
+        from scate_model.shipped import require_checkpoint
+    except ImportError as exc:
+        raise ImportError(
+            f"--policy {policy}: cannot import scate_model ({exc}); {_MODEL_HINT}"
+        ) from exc
+    kwargs: dict[str, Any] = {"seed": seed}
+    if smppi:
+        kwargs["smppi"] = dict(smppi)
+    if policy == "oracle":
+        return agents.OracleAgent(vehicle, **kwargs)
+    if policy == "geometric":
+        return agents.GeometricAgent(vehicle, **kwargs)
+    path = require_checkpoint(vehicle.name, "scate", checkpoint)
+    try:
+        return agents.SMPPIAgent(vehicle, path, policy, **kwargs)
+    except ImportError as exc:
+        raise ImportError(f"--policy {policy}: {exc}; {_MODEL_HINT}") from exc
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -99,11 +213,35 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--vehicle", default="compact_car", help="vehicle name or TOML path")
     ap.add_argument("--scene", default="scenario_1", help="scene name or TOML path")
     ap.add_argument("--seed", type=int, default=0, help="episode seed")
-    ap.add_argument(
+    driver = ap.add_mutually_exclusive_group()
+    driver.add_argument(
         "--agent",
-        default="scate_gym.agents:PurePursuitAgent",
+        default=None,
         help="agent as 'module:Class' (default: straight to the goal, no perception)",
     )
+    driver.add_argument(
+        "--policy",
+        choices=POLICIES,
+        help="SMPPI navigator: scate, no_classification, no_regression, wheel_impact (learned), "
+        "oracle, geometric; or pure_pursuit (the default driver); writes a PNG",
+    )
+    ap.add_argument(
+        "--checkpoint",
+        metavar="PATH",
+        help="checkpoint of the learned policies (default: the shipped "
+        "scate_model/checkpoints/<vehicle>/scate.pt)",
+    )
+    ap.add_argument(
+        "--png",
+        metavar="PATH",
+        help="PNG of the path over the terrain and cost map (default with --policy: "
+        "outputs/<vehicle>_<scene>_<policy>_seed<seed>.png)",
+    )
+    ap.add_argument(
+        "--max-steps", type=int, metavar="N", help="stop after N control steps (default: none)"
+    )
+    ap.add_argument("--samples", type=int, metavar="K", help="SMPPI samples (default 1024)")
+    ap.add_argument("--horizon", type=int, metavar="T", help="SMPPI horizon steps (default 30)")
     ap.add_argument("--lidar", default="hdl32", help="LiDAR preset, or 'none'")
     ap.add_argument("--json", metavar="FILE", help="also write the metrics as JSON")
     ap.add_argument(
@@ -114,32 +252,93 @@ def _parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _check_args(args: argparse.Namespace) -> str | None:
+    """Why the options cannot work together (before anything is built), or ``None``."""
+    smppi = args.policy is not None and args.policy not in ("pure_pursuit",)
+    if args.checkpoint is not None and args.policy not in LEARNED_POLICIES:
+        return f"--checkpoint is for --policy {' / '.join(LEARNED_POLICIES)} only"
+    for flag, value in (("--samples", args.samples), ("--horizon", args.horizon)):
+        if value is not None and not smppi:
+            return f"{flag} is for the SMPPI policies only (--policy scate, oracle, ...)"
+        if value is not None and value < 1:
+            return f"{flag} must be >= 1, got {value}"
+    if args.max_steps is not None and args.max_steps < 1:
+        return f"--max-steps must be >= 1, got {args.max_steps}"
+    if smppi and args.lidar == "none":
+        return f"--policy {args.policy} perceives with the LiDAR: drop --lidar none"
+    if args.png is not None and not args.png.lower().endswith(".png"):
+        return f"--png needs a .png path, got {args.png!r}"
+    if args.record is not None:
+        return _check_record(args.record)
+    return None
+
+
+def _scene_name(scene: str) -> str:
+    return Path(scene).stem if scene.endswith(".toml") else scene
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     lidar = None if args.lidar == "none" else args.lidar
-    if args.record is not None:
-        error = _check_record(args.record)
-        if error:
-            print(f"scate-drive: error: {error}", file=sys.stderr)
-            return 2
+    error = _check_args(args)
+    if error:
+        print(f"scate-drive: error: {error}", file=sys.stderr)
+        return 2
+    smppi = {
+        k: v for k, v in (("num_samples", args.samples), ("horizon", args.horizon)) if v is not None
+    }
     try:
+        vehicle = load_vehicle(args.vehicle)
+        if args.policy is not None:
+            agent = make_policy_agent(
+                args.policy, vehicle, checkpoint=args.checkpoint, seed=args.seed, smppi=smppi
+            )
+        else:
+            agent = load_agent(args.agent or DEFAULT_AGENT, vehicle)
         env = gym.make("ScaTE-OffRoad-v0", vehicle=args.vehicle, scene=args.scene, lidar=lidar)
-        agent = load_agent(args.agent, env.unwrapped.vehicle)
-    except ValueError as exc:
+    except (ValueError, FileNotFoundError, ImportError) as exc:
         print(f"scate-drive: error: {exc}", file=sys.stderr)
         return 2
     try:
-        metrics = run_episode(env, agent, args.seed, record=args.record)
+        log = run_episode_log(env, agent, args.seed, record=args.record, max_steps=args.max_steps)
+        terrain = env.unwrapped.terrain
     finally:
         env.close()
-    print(f"vehicle={args.vehicle} scene={args.scene} seed={args.seed} agent={args.agent}")
-    width = max(len(k) for k in metrics.as_dict())
-    for key, value in metrics.as_dict().items():
+    metrics = summarize(log)
+    positions = np.asarray(log.positions_m)
+    results = {**metrics.as_dict(), "bump_fraction": bump_fraction(terrain, positions)}
+    driver = f"policy={args.policy}" if args.policy else f"agent={args.agent or DEFAULT_AGENT}"
+    if args.policy in LEARNED_POLICIES:
+        driver += f" checkpoint={getattr(agent, 'checkpoint', args.checkpoint)}"
+    print(f"vehicle={vehicle.name} scene={args.scene} seed={args.seed} {driver}")
+    width = max(len(k) for k in results)
+    for key, value in results.items():
         shown = f"{value:.3f}" if isinstance(value, float) else str(value)
         print(f"  {key:<{width}}  {shown}")
     if args.json:
         with open(args.json, "w") as fh:
-            json.dump(metrics.as_dict(), fh, indent=2)
+            json.dump(results, fh, indent=2)
+    png = args.png
+    if png is None and args.policy is not None:
+        name = f"{vehicle.name}_{_scene_name(args.scene)}_{args.policy}_seed{args.seed}.png"
+        png = str(Path("outputs") / name)
+    if png is not None:
+        try:
+            from scate_model.plotting_nav import drive_png  # matplotlib only, no torch
+        except ImportError as exc:
+            print(f"scate-drive: error: cannot write {png}: {exc}", file=sys.stderr)
+            return 1
+
+        drive_png(
+            png,
+            terrain,
+            positions,
+            getattr(agent, "costmap", None),
+            title=f"{vehicle.name} on {terrain.name}, seed {args.seed}, {driver}: "
+            f"{metrics.outcome}",
+            bump_mask=terrain.class_at(positions[:, 0], positions[:, 1]) == int(SemanticClass.BUMP),
+        )
+        print(f"wrote {png}")
     if args.record:
         print(f"recorded {args.record}; open it with: scate-view {args.record}")
     return 0
