@@ -31,13 +31,13 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import run_header, write_json_atomic  # noqa: E402
+from _common import run_header, write_json_atomic
 
-from scate_model.config import TrainConfig, load_train_config  # noqa: E402
-from scate_model.data import TrainingData  # noqa: E402
-from scate_model.neighbours import build_levels, collate  # noqa: E402
-from scate_model.predictor import Predictor  # noqa: E402
-from scate_model.train import build_model, compute_losses, draw_crops, make_batch  # noqa: E402
+from scate_model.config import TrainConfig, load_train_config
+from scate_model.data import TrainingData
+from scate_model.neighbours import build_levels, collate
+from scate_model.predictor import Predictor
+from scate_model.train import build_model, compute_losses, draw_crops, make_batch
 
 
 def _cloud(data: TrainingData, n: int, rng: np.random.Generator) -> np.ndarray:

@@ -48,7 +48,7 @@ def test_tiny_end_to_end_run_separates_obstacles(small_dataset: Path) -> None:
     data = TrainingData(small_dataset)
     config = tiny_config("scate", steps=120, crop_points=1024, batch_size=2)
     ckpt = train(config, data, generator=torch.Generator().manual_seed(0), progress=False)
-    result, cloud = evaluate(Predictor(ckpt), data)
+    result, _ = evaluate(Predictor(ckpt), data)
     assert result.auroc >= 0.8, result
     assert result.reg_pairs > 0 and result.reg_coverage_1sigma > 0.3
 
@@ -64,8 +64,12 @@ def test_train_and_eval_commands(small_dataset: Path, tmp_path: Path, capsys) ->
     assert train_cli.main([*argv, "--config", str(config), "--quiet"]) == 0
     assert ckpt.exists() and (tmp_path / "ck" / "nnpu.run" / "losses.csv").exists()
     out = tmp_path / "eval"
-    assert eval_cli.main(["--ckpt", str(ckpt), "--data", str(small_dataset), "--out", str(out),
-                          "--quiet"]) == 0
+    assert (
+        eval_cli.main(
+            ["--ckpt", str(ckpt), "--data", str(small_dataset), "--out", str(out), "--quiet"]
+        )
+        == 0
+    )
     table = (out / "table_I.md").read_text()
     assert "| nnpu |" in table and "compact_car AUROC" in table
     rows = json.loads((out / "results.json").read_text())["results"]
