@@ -40,6 +40,11 @@ class ModelConfig:
     cos and sin of the heading in the cloud's frame."""
     head_hidden: int = 32
     dropout: float = 0.3
+    """Dropout between the two layers of each regression head (the paper's heads)."""
+    classifier_dropout: float = 0.0
+    """Dropout in the classification head. The paper puts dropout in every head, but on the unit
+    sphere its noise dominated the SVDD distance (measured: the positives' mean d^2 was 0.4
+    with dropout on and the eval-mode embedding collapsed), so the default is none."""
     embed_dim: int = 16
     """d_C, the classification embedding (unit-normalised)."""
     num_prototypes: int = 8
@@ -49,18 +54,38 @@ class ModelConfig:
     sinkhorn_iters: int = 100
     """Upper bound on Sinkhorn-Knopp iterations; it stops early once the prototype marginals
     are within 0.1 % of n_u / K."""
+    code_temperature: float = 0.0
+    """Temperature of the Sinkhorn codes when different from ``temperature`` (0: the same).
+    SwAV uses sharper codes (0.05) than posteriors (0.1)."""
     cluster_features: Literal["embedding", "backbone"] = "embedding"
     """What ScaTE clusters. The paper's eq. (5) writes the backbone feature x_j, but the SVDD
     term acts on the embedding g(x); clustering the same embedding (default) is what keeps it
     from collapsing. ``"backbone"`` clusters the normalised backbone feature instead, with
     prototypes of size ``feature_dim``."""
-    assignment: Literal["soft", "hard"] = "soft"
-    """Sinkhorn codes used as CE targets: soft (as SwAV) or one-hot argmax (as the paper's A)."""
+    assignment: Literal["soft", "hard", "sampled"] = "hard"
+    """Sinkhorn codes used as CE targets: one-hot argmax (the paper's A in {0, 1}) or soft.
+    With soft codes at the posterior's own temperature the CE gradient vanishes wherever the
+    posterior is already balanced, collapse included (A = Q there); measured on the suv's train
+    data, CE rose to log K and every point scored the same. One-hot codes keep a sharpening
+    gradient."""
     centre_prototype: bool = True
     """ScaTE: the positive centre C_p is also one of the K prototypes the unlabeled points are
     clustered onto (the other K - 1 are learned). Unlabeled points like the positives then join
     C_p's cluster, the rest must form clusters of their own elsewhere on the sphere. ``false``:
     K free prototypes, C_p only in the SVDD term."""
+    relabel_every: int = 0
+    """ScaTE self-labelling as in SeLa (the paper's clustering reference), an option: a new
+    label is drawn from the point's Sinkhorn row the first time it is seen and kept for this
+    many steps, and the CE targets are the stored labels; 0 (default) takes the codes from the
+    batch itself. Measured on the suv's train data (250 steps): with stored labels the initial,
+    nearly identical embeddings got random labels the network could not fit, CE stayed at the
+    entropy of the shares and the embedding collapsed onto C_p; the default did not collapse."""
+    centre_share: float = 0.5
+    """With ``centre_prototype``: the share of the unlabeled points Sinkhorn assigns to C_p
+    (the other K - 1 prototypes split the rest equally). Plain equipartition (1 / K) would push
+    most of the unlabeled terrain, which looks like the positives, away from C_p; 0.5 is the
+    class prior the paper gives nnPU, i.e. the same assumption on how much of the unlabeled data
+    is like the positives."""
     radius_quantile: float = 0.95
     """scate and svdd: after training, R^2 is set to this quantile of the training positives'
     d^2 (the sphere that holds that fraction of the vehicle's own contacts), so that 0.5 sits
@@ -80,8 +105,11 @@ class ModelConfig:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.num_prototypes < 2:
             raise ValueError(f"num_prototypes must be >= 2, got {self.num_prototypes}")
-        if not 0 <= self.dropout < 1:
-            raise ValueError(f"dropout must be in [0, 1), got {self.dropout}")
+        for name in ("dropout", "classifier_dropout"):
+            if not 0 <= getattr(self, name) < 1:
+                raise ValueError(f"{name} must be in [0, 1), got {getattr(self, name)}")
+        if not 0 < self.centre_share < 1:
+            raise ValueError(f"centre_share must be in (0, 1), got {self.centre_share}")
         if not 0 <= self.radius_quantile < 1:
             raise ValueError(f"radius_quantile must be in [0, 1), got {self.radius_quantile}")
         if self.temperature <= 0:

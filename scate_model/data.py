@@ -53,6 +53,10 @@ class Crop:
     target: np.ndarray
     state: np.ndarray
     semantic: np.ndarray
+    tile: int = -1
+    """Index of the tile the crop was cut from."""
+    index: np.ndarray | None = None
+    """(N,) int64 indices of the crop's points in that tile."""
 
 
 @dataclass
@@ -193,4 +197,6 @@ class TrainingData:
             target=tile.target[idx],
             state=np.nan_to_num(state_features(tile.speed[idx], heading, self.top_speed_mps)),
             semantic=tile.semantic[idx],
+            tile=index,
+            index=idx.astype(np.int64),
         )

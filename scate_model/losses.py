@@ -42,29 +42,42 @@ def soft_svdd_loss(d2: torch.Tensor, radius2: torch.Tensor, nu: float) -> torch.
 
 @torch.no_grad()
 def sinkhorn(
-    scores: torch.Tensor, temperature: float, max_iters: int = 100, tol: float = 1e-3
+    scores: torch.Tensor,
+    temperature: float,
+    max_iters: int = 100,
+    tol: float = 1e-3,
+    marginals: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Equipartitioned soft assignment of ``n`` samples to ``K`` prototypes (paper eqs. 5-6).
 
     Sinkhorn-Knopp on ``exp(scores / temperature)``: alternately rescale the prototype sums to
-    ``n / K`` and the sample sums to 1, until the prototype sums are within ``tol`` (relative)
-    of ``n / K`` or ``max_iters`` is reached. Computed in float64 in log space for stability.
+    ``n * r_k`` (``r_k = 1 / K``: equipartition, unless ``marginals`` gives the shares) and the
+    sample sums to 1, until the prototype sums are within ``tol`` (relative) of their targets or
+    ``max_iters`` is reached. Computed in float64 in log space for stability.
 
     Args:
         scores: (n, K) similarities (unit embeddings times unit prototypes).
+        marginals: optional (K,) shares of the prototypes, positive, summing to 1.
 
     Returns:
-        (n, K) assignment A: each row sums to 1, each column to about ``n / K``.
+        (n, K) assignment A: each row sums to 1, column k to about ``n * r_k``.
     """
     n, k = scores.shape
     log_a = scores.double() / temperature
     log_a = log_a - log_a.max()
-    target_col = torch.log(torch.tensor(n / k, dtype=torch.float64))
+    if marginals is None:
+        share = torch.full((k,), 1.0 / k, dtype=torch.float64, device=scores.device)
+    else:
+        share = marginals.to(torch.float64)
+        if share.shape != (k,) or (share <= 0).any() or abs(float(share.sum()) - 1.0) > 1e-6:
+            raise ValueError(f"marginals must be {k} positive shares summing to 1, got {share}")
+    target = n * share
+    log_target = torch.log(target)
     for _ in range(max_iters):
-        log_a = log_a - torch.logsumexp(log_a, dim=0, keepdim=True) + target_col
+        log_a = log_a - torch.logsumexp(log_a, dim=0, keepdim=True) + log_target
         log_a = log_a - torch.logsumexp(log_a, dim=1, keepdim=True)
         col = torch.exp(torch.logsumexp(log_a, dim=0))
-        if torch.max(torch.abs(col * k / n - 1.0)) < tol:
+        if torch.max(torch.abs(col / target - 1.0)) < tol:
             break
     return torch.exp(log_a).to(scores.dtype)
 

@@ -65,7 +65,7 @@ class ScaTENet(nn.Module):
             for _ in range(num_wheels)
         )
         out = 1 if method == "nnpu" else config.embed_dim
-        self.classifier = _head(d, config.head_hidden, out, config.dropout)
+        self.classifier = _head(d, config.head_hidden, out, config.classifier_dropout)
         if method == "scate":
             dim = config.embed_dim if config.cluster_features == "embedding" else d
             free = config.num_prototypes - (1 if self.uses_centre_prototype else 0)

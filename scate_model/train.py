@@ -70,6 +70,8 @@ class Batch:
     positive: torch.Tensor
     target: torch.Tensor
     state: torch.Tensor
+    cluster_label: torch.Tensor | None = None
+    """(B, N) int64 stored ScaTE cluster label per point, -1 where none is current."""
 
     def to(self, device: torch.device | str) -> Batch:
         return Batch(
@@ -77,16 +79,60 @@ class Batch:
             self.positive.to(device),
             self.target.to(device),
             self.state.to(device),
+            None if self.cluster_label is None else self.cluster_label.to(device),
         )
 
 
-def make_batch(crops: list[Crop]) -> Batch:
+def make_batch(crops: list[Crop], cluster_label: list[np.ndarray] | None = None) -> Batch:
     return Batch(
         levels=collate([c.levels for c in crops]),
         positive=torch.from_numpy(np.stack([c.positive for c in crops])),
         target=torch.from_numpy(np.stack([c.target for c in crops])),
         state=torch.from_numpy(np.stack([c.state for c in crops])),
+        cluster_label=None
+        if cluster_label is None
+        else torch.from_numpy(np.stack(cluster_label).astype(np.int64)),
     )
+
+
+class ClusterLabels:
+    """ScaTE's stored cluster labels per tile point, and the step each was computed at."""
+
+    def __init__(self, data: TrainingData, relabel_every: int) -> None:
+        self.relabel_every = relabel_every
+        self.labels = [np.full(len(t.points), -1, np.int16) for t in data.tiles]
+        self.stamps = [np.full(len(t.points), -(2**30), np.int32) for t in data.tiles]
+
+    def current(self, crop: Crop, step: int) -> np.ndarray:
+        """(N,) labels of the crop's points, -1 where missing or older than ``relabel_every``."""
+        lab = self.labels[crop.tile][crop.index].astype(np.int64)
+        stale = step - self.stamps[crop.tile][crop.index] >= self.relabel_every
+        lab[stale] = -1
+        return lab
+
+    def store(self, crops: list[Crop], positive: np.ndarray, labels_u: np.ndarray, step: int):
+        """Write back the labels used for the unlabeled points (``labels_u`` in batch order);
+        points whose label was recomputed this step get this step's stamp."""
+        start = 0
+        for b, crop in enumerate(crops):
+            idx = crop.index[~positive[b]]
+            new = labels_u[start : start + len(idx)]
+            start += len(idx)
+            changed = self.labels[crop.tile][idx] != new
+            stale = step - self.stamps[crop.tile][idx] >= self.relabel_every
+            refresh = stale | changed
+            self.labels[crop.tile][idx] = new
+            self.stamps[crop.tile][idx[refresh]] = step
+
+    def state(self) -> dict[str, list[torch.Tensor]]:
+        return {
+            "labels": [torch.from_numpy(a.copy()) for a in self.labels],
+            "stamps": [torch.from_numpy(a.copy()) for a in self.stamps],
+        }
+
+    def load(self, state: dict[str, list[torch.Tensor]]) -> None:
+        self.labels = [t.numpy().copy() for t in state["labels"]]
+        self.stamps = [t.numpy().copy() for t in state["stamps"]]
 
 
 def draw_crops(data: TrainingData, config: TrainConfig, rng: np.random.Generator) -> list[Crop]:
@@ -123,7 +169,11 @@ def build_model(config: TrainConfig, num_wheels: int, seed: int) -> ScaTENet:
 
 
 def compute_losses(
-    net: ScaTENet, config: TrainConfig, batch: Batch, step: int
+    net: ScaTENet,
+    config: TrainConfig,
+    batch: Batch,
+    step: int,
+    generator: torch.Generator | None = None,
 ) -> dict[str, torch.Tensor]:
     """Losses of one batch (see the module docstring); ``total`` is back-propagated."""
     x = net.features(batch.levels)
@@ -139,6 +189,7 @@ def compute_losses(
             count += int(mask.sum())
     reg = nll_sum / max(count, 1)
     svdd, ce = zero, zero
+    extra: dict[str, torch.Tensor] = {}
     if not pos.any():
         raise ValueError("a training batch without positive points")
     if config.method == "nnpu":
@@ -166,13 +217,41 @@ def compute_losses(
             m = net.config
             feats = z[~pos] if m.cluster_features == "embedding" else F.normalize(x[~pos], dim=-1)
             scores = feats @ net.cluster_prototypes().T
-            assignment = sinkhorn(scores, m.temperature, m.sinkhorn_iters)
-            if m.assignment == "hard":
+            marginals = None
+            if net.uses_centre_prototype:
+                rest = (1.0 - m.centre_share) / (m.num_prototypes - 1)
+                marginals = torch.full((m.num_prototypes,), rest, device=scores.device)
+                marginals[0] = m.centre_share
+            code_t = m.code_temperature or m.temperature
+            assignment = sinkhorn(scores, code_t, m.sinkhorn_iters, marginals=marginals)
+            if batch.cluster_label is not None:
+                # self-labelling: keep each point's stored label while it is current; a new
+                # label is drawn from the point's Sinkhorn row, so the prototype shares hold
+                # even while the embeddings are still alike (argmax would give them all the
+                # same label, and the stored labels would lock that collapse in)
+                stored = batch.cluster_label[~pos]
+                drawn = torch.multinomial(assignment, 1, generator=generator).squeeze(1)
+                labels_u = torch.where(stored >= 0, stored, drawn)
+                assignment = F.one_hot(labels_u, m.num_prototypes).to(scores)
+                extra["labels_u"] = labels_u
+            elif m.assignment == "hard":
                 assignment = F.one_hot(assignment.argmax(dim=1), m.num_prototypes).to(scores)
+            elif m.assignment == "sampled":
+                # one-hot codes drawn from the Sinkhorn rows: the prototype shares hold in
+                # expectation even where rows are alike (argmax would put them all in one)
+                pick = torch.multinomial(assignment, 1, generator=generator).squeeze(1)
+                assignment = F.one_hot(pick, m.num_prototypes).to(scores)
             ce = prototype_cross_entropy(scores, assignment, m.temperature)
             cls = svdd + ce
     total = config.regression_weight * reg + cls
-    return {"total": total, "reg": reg.detach(), "cls": cls.detach(), "svdd": svdd, "ce": ce}
+    return {
+        "total": total,
+        "reg": reg.detach(),
+        "cls": cls.detach(),
+        "svdd": svdd,
+        "ce": ce,
+        **extra,
+    }
 
 
 @torch.no_grad()
@@ -283,6 +362,9 @@ def train(
     optimiser = torch.optim.Adam(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     history: list[list[float]] = []
     start = 0
+    clusters = None
+    if config.method == "scate" and config.model.relabel_every > 0:
+        clusters = ClusterLabels(data, config.model.relabel_every)
     if out is not None and (out / "last.pt").exists():
         last = load_checkpoint(out / "last.pt")
         if last.config != config or last.meta["dataset"]["manifest_sha256"] != data_hash:
@@ -296,6 +378,8 @@ def train(
         rng.bit_generator.state = json.loads(last.train_state["numpy_rng"])
         generator.set_state(last.train_state["torch_rng"])
         history = [list(r) for r in last.train_state["history"]]
+        if clusters is not None:
+            clusters.load(last.train_state["clusters"])
         start = int(last.meta["step"])
     net.to(device)
     net.train()
@@ -314,6 +398,8 @@ def train(
                 "torch_rng": generator.get_state(),
                 "history": [list(map(float, r)) for r in history],
             }
+            if clusters is not None:
+                state["clusters"] = clusters.state()
         model_state = {k: v.detach().cpu().clone() for k, v in net.state_dict().items()}
         return Checkpoint(config, _meta(data, step), model_state, state)
 
@@ -327,8 +413,13 @@ def train(
         for step in range(start, config.steps):
             for group in optimiser.param_groups:
                 group["lr"] = lr_at(step)
-            batch = make_batch(draw_crops(data, config, rng)).to(device)
-            losses = compute_losses(net, config, batch, step)
+            crops = draw_crops(data, config, rng)
+            stored = None if clusters is None else [clusters.current(c, step) for c in crops]
+            batch = make_batch(crops, stored).to(device)
+            losses = compute_losses(net, config, batch, step, dropout_gen)
+            if clusters is not None and "labels_u" in losses:
+                positive = np.stack([c.positive for c in crops])
+                clusters.store(crops, positive, losses["labels_u"].cpu().numpy(), step)
             optimiser.zero_grad(set_to_none=True)
             losses["total"].backward()
             optimiser.step()

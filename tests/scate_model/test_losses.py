@@ -87,3 +87,13 @@ def test_prototype_cross_entropy_by_hand() -> None:
     q11 = math.exp(2.0) / (math.exp(2.0) + 1.0)
     expected = -(math.log(q00) + math.log(q11)) / 2
     assert prototype_cross_entropy(scores, a, tau).item() == pytest.approx(expected, rel=1e-6)
+
+
+def test_sinkhorn_meets_given_marginals_and_rejects_bad_ones() -> None:
+    g = torch.Generator().manual_seed(2)
+    scores = torch.nn.functional.normalize(torch.randn(3000, 4, generator=g), dim=1)
+    shares = torch.tensor([0.5, 0.2, 0.2, 0.1])
+    a = sinkhorn(scores, 0.05, marginals=shares)
+    assert torch.allclose(a.sum(dim=0), 3000 * shares, rtol=0.01)
+    with pytest.raises(ValueError, match="positive shares summing to 1"):
+        sinkhorn(scores, 0.05, marginals=torch.tensor([0.5, 0.5, 0.5, -0.5]))
