@@ -68,11 +68,12 @@ class ModelConfig:
     posterior is already balanced, collapse included (A = Q there); measured on the suv's train
     data, CE rose to log K and every point scored the same. One-hot codes keep a sharpening
     gradient."""
-    centre_prototype: bool = True
-    """ScaTE: the positive centre C_p is also one of the K prototypes the unlabeled points are
-    clustered onto (the other K - 1 are learned). Unlabeled points like the positives then join
-    C_p's cluster, the rest must form clusters of their own elsewhere on the sphere. ``false``:
-    K free prototypes, C_p only in the SVDD term."""
+    centre_prototype: bool = False
+    """ScaTE, an option: the positive centre C_p is also one of the K prototypes the unlabeled
+    points are clustered onto (with the share ``centre_share``; the other K - 1 are learned).
+    Default (the paper): K free prototypes, C_p only in the SVDD term. Measured on the suv
+    (train data, eval scene): AUROC 0.89 after 250 steps but 0.19 after 600, the obstacles
+    filling C_p's share; unstable, so off by default."""
     relabel_every: int = 0
     """ScaTE self-labelling as in SeLa (the paper's clustering reference), an option: a new
     label is drawn from the point's Sinkhorn row the first time it is seen and kept for this
@@ -91,11 +92,13 @@ class ModelConfig:
     d^2 (the sphere that holds that fraction of the vehicle's own contacts), so that 0.5 sits
     where the positives end; 0 keeps R^2 = 2 (the hemisphere around C_p). soft_svdd uses its
     own learned R either way."""
-    score: Literal["radius", "cosine"] = "radius"
+    score: Literal["radius", "cosine", "posterior"] = "radius"
     """Normal score from the squared distance d2 of the unit embedding to the centre:
-    ``"radius"`` is 2 ** (-d2 / R2), 0.5 on the sphere of radius R (R2 = 2, the hemisphere
-    around the centre, for scate and svdd; the learned R for soft_svdd); ``"cosine"`` is
-    (1 + cos) / 2 = 1 - d2 / 4. nnPU's score is its sigmoid output either way."""
+    ``"radius"`` is 2 ** (-d2 / R2), 0.5 on the sphere of radius R (R2 from
+    ``radius_quantile``, or 2, for scate and svdd; the learned R for soft_svdd); ``"cosine"`` is
+    (1 + cos) / 2 = 1 - d2 / 4; ``"posterior"`` (scate only) is the softmax posterior of C_p
+    among C_p and the prototypes (measured on the suv's 600-step model: AUROC 0.08, worse than
+    the distance). nnPU's score is its sigmoid output whatever this says."""
 
     def __post_init__(self) -> None:
         if not self.widths or any(w < 2 or w % 2 for w in self.widths):

@@ -107,6 +107,12 @@ class ScaTENet(nn.Module):
         y = self.embed(x)
         if self.method == "nnpu":
             return torch.sigmoid(y)
+        if self.config.score == "posterior" and self.method == "scate":
+            # posterior of C_p among {C_p} and the prototypes (row 0 when centre_prototype)
+            protos = self.cluster_prototypes()
+            if not self.uses_centre_prototype:
+                protos = torch.cat([self.centre.unsqueeze(0), protos], dim=0)
+            return torch.softmax(y @ protos.T / self.config.temperature, dim=-1)[..., 0]
         d2 = ((y - self.centre) ** 2).sum(dim=-1)
         if self.config.score == "cosine":
             return (1.0 - d2 / 4.0).clamp(0.0, 1.0)

@@ -67,14 +67,14 @@ def test_model_overfits_one_tiny_batch(synthetic_dataset: Path, method: str) -> 
     net = build_model(config, data.num_wheels, seed=0)
     opt = torch.optim.Adam(net.parameters(), lr=0.01)
     first = None
-    for step in range(60):
+    for step in range(40):
         losses = compute_losses(net, config, batch, step)
         if first is None:
-            first = {k: float(v) for k, v in losses.items()}
+            first = {k: float(v.detach()) for k, v in losses.items()}
         opt.zero_grad()
         losses["total"].backward()
         opt.step()
-    last = {k: float(v) for k, v in compute_losses(net, config, batch, 60).items()}
+    last = {k: float(v) for k, v in compute_losses(net, config, batch, 40).items()}
     assert last["reg"] < first["reg"] - 0.5
     assert last["total"] < first["total"]
 
