@@ -231,7 +231,7 @@ def result_dict(result: EvalResult) -> dict:
     return asdict(result)
 
 
-def plot_cloud(pred: CloudPrediction, path: str | Path, title: str, max_points: int = 400_000):
+def plot_cloud(pred: CloudPrediction, path: str | Path, title: str, max_points: int = 200_000):
     """Bird's-eye PNG of the eval cloud: (a) true classes, (b) normal score, (c) predicted force
     / static load (the paper's fig. 6 (b) and (c))."""
     import matplotlib
@@ -266,6 +266,6 @@ def plot_cloud(pred: CloudPrediction, path: str | Path, title: str, max_points: 
     fig.suptitle(title)
     fig.tight_layout()
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=90)
+    fig.savefig(buf, format="png", dpi=72)
     plt.close(fig)
     atomic_write_bytes(Path(path), buf.getvalue())
