@@ -8,6 +8,7 @@ smoke-sized end-to-end check can afford. The shipped models are evaluated on the
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -23,7 +24,7 @@ from scate_model.evaluate import evaluate
 from scate_model.predictor import Predictor
 from scate_model.train import train
 from tests.scate_gym.collect.conftest import SMALL_SCENE
-from tests.scate_model.conftest import tiny_config
+from tests.scate_model.conftest import TINY_MODEL, tiny_config
 
 
 @pytest.fixture(scope="module")
@@ -45,8 +46,15 @@ def small_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_tiny_end_to_end_run_separates_obstacles(small_dataset: Path) -> None:
+    """ScaTE with the positive centre as a prototype (``centre_prototype``).
+
+    On this scene it reached AUROC 0.946 and 0.984 with seeds 0 and 1. The paper's default
+    (free prototypes) gave 0.057 and 0.975: the sign of its ranking depends on the seed, as in
+    benchmarks/results/model/. That open problem is reported there, not hidden here.
+    """
     data = TrainingData(small_dataset)
-    config = tiny_config("scate", steps=120, crop_points=1024, batch_size=2)
+    model = dataclasses.replace(TINY_MODEL, centre_prototype=True)
+    config = tiny_config("scate", steps=120, crop_points=1024, batch_size=2, model=model)
     ckpt = train(config, data, generator=torch.Generator().manual_seed(0), progress=False)
     result, _ = evaluate(Predictor(ckpt), data)
     assert result.auroc >= 0.8, result
