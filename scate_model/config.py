@@ -74,6 +74,10 @@ class ModelConfig:
     Default (the paper): K free prototypes, C_p only in the SVDD term. Measured on the suv
     (train data, eval scene): AUROC 0.89 after 250 steps but 0.19 after 600, the obstacles
     filling C_p's share; unstable, so off by default."""
+    views: int = 1
+    """ScaTE, an option: 2 clusters two augmentations of each crop (another rotation, scale and
+    random sub-sampling of the same points) and takes the CE targets of one view from the
+    Sinkhorn codes of the other (SwAV's swapped prediction); 1 (default) as the paper."""
     relabel_every: int = 0
     """ScaTE self-labelling as in SeLa (the paper's clustering reference), an option: a new
     label is drawn from the point's Sinkhorn row the first time it is seen and kept for this
@@ -111,6 +115,8 @@ class ModelConfig:
         for name in ("dropout", "classifier_dropout"):
             if not 0 <= getattr(self, name) < 1:
                 raise ValueError(f"{name} must be in [0, 1), got {getattr(self, name)}")
+        if self.views not in (1, 2):
+            raise ValueError(f"views must be 1 or 2, got {self.views}")
         if not 0 < self.centre_share < 1:
             raise ValueError(f"centre_share must be in (0, 1), got {self.centre_share}")
         if not 0 <= self.radius_quantile < 1:

@@ -54,7 +54,8 @@ from scate_model.losses import (
     squared_distance,
 )
 from scate_model.model import ScaTENet
-from scate_model.neighbours import collate
+from scate_model.neighbours import build_levels, collate
+from scate_model.randlanet import Levels
 
 __all__ = ["LOSS_COLUMNS", "Batch", "build_model", "compute_losses", "make_batch", "train"]
 
@@ -72,6 +73,8 @@ class Batch:
     state: torch.Tensor
     cluster_label: torch.Tensor | None = None
     """(B, N) int64 stored ScaTE cluster label per point, -1 where none is current."""
+    second_view: Any = None
+    """Levels of a second augmentation of the same points (ScaTE with ``views = 2``)."""
 
     def to(self, device: torch.device | str) -> Batch:
         return Batch(
@@ -80,6 +83,7 @@ class Batch:
             self.target.to(device),
             self.state.to(device),
             None if self.cluster_label is None else self.cluster_label.to(device),
+            None if self.second_view is None else self.second_view.to(device),
         )
 
 
@@ -133,6 +137,25 @@ class ClusterLabels:
     def load(self, state: dict[str, list[torch.Tensor]]) -> None:
         self.labels = [t.numpy().copy() for t in state["labels"]]
         self.stamps = [t.numpy().copy() for t in state["stamps"]]
+
+
+def second_view(crops: list[Crop], config: TrainConfig, rng: np.random.Generator) -> Levels:
+    """Another random rotation about z, scale and sub-sampling of each crop's points, same
+    point order (row i of both views is the same map point)."""
+    m = config.model
+    views = []
+    for crop in crops:
+        angle = float(rng.uniform(-np.pi, np.pi))
+        scale = float(rng.uniform(*config.scale_range))
+        c, s = np.cos(angle), np.sin(angle)
+        rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        pts = (crop.levels.xyz[0].astype(np.float64) @ rot.T * scale).astype(np.float32)
+        views.append(
+            build_levels(
+                pts, num_levels=len(m.widths), sub_ratio=m.sub_ratio, k=m.k_neighbours, rng=rng
+            )
+        )
+    return collate(views)
 
 
 def draw_crops(data: TrainingData, config: TrainConfig, rng: np.random.Generator) -> list[Crop]:
@@ -223,6 +246,28 @@ def compute_losses(
                 marginals = torch.full((m.num_prototypes,), rest, device=scores.device)
                 marginals[0] = m.centre_share
             code_t = m.code_temperature or m.temperature
+            if batch.second_view is not None:
+                # swapped prediction: each view's posterior against the other view's codes
+                z2 = net.embed(net.features(batch.second_view))[~pos]
+                protos = net.cluster_prototypes()
+                scores2 = z2 @ protos.T
+                codes1 = sinkhorn(scores, code_t, m.sinkhorn_iters, marginals=marginals)
+                codes2 = sinkhorn(scores2, code_t, m.sinkhorn_iters, marginals=marginals)
+                if m.assignment == "hard":
+                    codes1 = F.one_hot(codes1.argmax(dim=1), m.num_prototypes).to(scores)
+                    codes2 = F.one_hot(codes2.argmax(dim=1), m.num_prototypes).to(scores)
+                ce = 0.5 * (
+                    prototype_cross_entropy(scores, codes2, m.temperature)
+                    + prototype_cross_entropy(scores2, codes1, m.temperature)
+                )
+                total = config.regression_weight * reg + svdd + ce
+                return {
+                    "total": total,
+                    "reg": reg.detach(),
+                    "cls": (svdd + ce).detach(),
+                    "svdd": svdd,
+                    "ce": ce,
+                }
             assignment = sinkhorn(scores, code_t, m.sinkhorn_iters, marginals=marginals)
             if batch.cluster_label is not None:
                 # self-labelling: keep each point's stored label while it is current; a new
@@ -415,7 +460,10 @@ def train(
                 group["lr"] = lr_at(step)
             crops = draw_crops(data, config, rng)
             stored = None if clusters is None else [clusters.current(c, step) for c in crops]
-            batch = make_batch(crops, stored).to(device)
+            batch = make_batch(crops, stored)
+            if config.method == "scate" and config.model.views == 2:
+                batch.second_view = second_view(crops, config, rng)
+            batch = batch.to(device)
             losses = compute_losses(net, config, batch, step, dropout_gen)
             if clusters is not None and "labels_u" in losses:
                 positive = np.stack([c.positive for c in crops])

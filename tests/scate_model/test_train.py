@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import shutil
 from pathlib import Path
 
@@ -229,3 +230,21 @@ def test_predictor_encodes_any_cloud_and_queries_the_head(synthetic_dataset: Pat
         pred.encode(bad)
     with pytest.raises(PredictionError, match="wheel indices"):
         pred.wheel_force(feats[:2], torch.ones(2), torch.zeros(2), torch.tensor([0, 7]))
+
+
+def test_two_view_scate_sees_the_same_points_differently(synthetic_dataset: Path) -> None:
+    from scate_model.train import second_view
+
+    data = TrainingData(synthetic_dataset)
+    model = dataclasses.replace(TINY_MODEL, views=2, assignment="soft", code_temperature=0.05)
+    config = tiny_config(steps=3, model=model)
+    crops = _crops(data, config, 2)
+    view = second_view(crops, config, np.random.default_rng(0))
+    a, b = crops[0].levels.xyz[0], view.xyz[0][0].numpy()
+    # same points, same order: rotated and scaled about the crop centre, so distances to the
+    # centre keep their ranks and z only scales
+    assert a.shape == b.shape
+    ra, rb = np.linalg.norm(a[:, :2], axis=1), np.linalg.norm(b[:, :2], axis=1)
+    assert np.corrcoef(ra, rb)[0, 1] > 0.999 and not np.allclose(a, b)
+    ck = train(config, data, generator=torch.Generator().manual_seed(0), progress=False)
+    assert all(torch.isfinite(v).all() for v in ck.model.values() if v.is_floating_point())
