@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import csv
 import io
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -225,10 +225,6 @@ def write_table(results: list[EvalResult], out_dir: str | Path, command: str = "
             f"{r.reg_mae_rel:.3f} | {r.reg_coverage_1sigma:.3f} |"
         )
     atomic_write_bytes(out / "table_I.md", ("\n".join(lines) + "\n").encode())
-
-
-def result_dict(result: EvalResult) -> dict:
-    return asdict(result)
 
 
 def plot_cloud(pred: CloudPrediction, path: str | Path, title: str, max_points: int = 200_000):

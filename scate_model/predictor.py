@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from scate_gym.collect.mapping import voxel_keys
 from scate_model.checkpoint import Checkpoint, load_checkpoint
 from scate_model.model import ScaTENet
 from scate_model.neighbours import build_levels, collate
@@ -32,9 +33,8 @@ def voxel_downsample(points: np.ndarray, voxel_m: float) -> tuple[np.ndarray, np
     Returns:
         (M, 3) float32 voxel centroids [m] and (N,) int64 index of each input point's voxel.
     """
-    keys = np.floor(points / voxel_m).astype(np.int64)
-    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
-    inverse = inverse.reshape(-1)
+    keys = voxel_keys(points, voxel_m)  # the same voxels as the fused training map
+    _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
     sums = np.zeros((len(counts), 3), dtype=np.float64)
     np.add.at(sums, inverse, points)
     return (sums / counts[:, None]).astype(np.float32), inverse

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from scate_model.config import METHODS  # a torch-free module, like this one
+
 __all__ = [
     "METHODS",
     "checkpoints_dir",
@@ -17,9 +19,6 @@ __all__ = [
     "missing_checkpoint_message",
     "require_checkpoint",
 ]
-
-METHODS: tuple[str, ...] = ("scate", "svdd", "soft_svdd", "nnpu")
-"""Classification methods with a shipped checkpoint (``scate_model.config.METHODS``)."""
 
 
 def checkpoints_dir() -> Path:
