@@ -42,8 +42,11 @@ class PurePursuitAgent:
         self.speed_gain = speed_gain
 
     @classmethod
-    def for_vehicle(cls, vehicle: Any, **kwargs: Any) -> PurePursuitAgent:
-        """An agent with the wheelbase and steering limit of a :class:`VehicleSpec`."""
+    def for_vehicle(cls, vehicle: Any, seed: int | None = None, **kwargs: Any) -> PurePursuitAgent:
+        """An agent with the wheelbase and steering limit of a :class:`VehicleSpec`.
+
+        ``seed`` is accepted for the runner's convention and unused: the agent is
+        deterministic."""
         return cls(wheelbase_m=vehicle.wheelbase_m, max_steer_deg=vehicle.max_steer_deg, **kwargs)
 
     def reset(self) -> None:

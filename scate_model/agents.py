@@ -265,6 +265,32 @@ class SMPPIAgent(_MapAgent):
         """Scans the network could not process (too few points), map left unchanged."""
         super().__init__(spec, policy, feature_dim=int(predictor.feature_dim), **kwargs)
 
+    @classmethod
+    def for_vehicle(
+        cls,
+        vehicle: VehicleSpec | str,
+        checkpoint: str | Path | None = None,
+        policy: str = "scate",
+        *,
+        model: str = "scate",
+        **kwargs: Any,
+    ) -> SMPPIAgent:
+        """The navigator for ``vehicle`` with ``checkpoint``, by default the shipped checkpoint
+        of ``model`` (``scate``, ``svdd``, ``soft_svdd``, ``nnpu``: that method's classifier
+        and its regression heads in the ScaTE cost), see
+        :func:`scate_model.shipped.require_checkpoint`.
+
+        Raises:
+            FileNotFoundError: the checkpoint is missing (the message gives the command that
+                trains it).
+        """
+        from scate_model.shipped import require_checkpoint
+
+        spec = load_vehicle(vehicle) if isinstance(vehicle, str) else vehicle
+        if checkpoint is None and kwargs.get("predictor") is None:
+            checkpoint = require_checkpoint(spec.name, model)
+        return cls(spec, checkpoint, policy, **kwargs)
+
     def _stability(self) -> Stability | None:
         cfg = self.cost_config
         mode = get_policy(self.policy).stabilizing

@@ -21,7 +21,6 @@ those policies. Besides the metrics it prints the fraction of the path length ov
 from __future__ import annotations
 
 import argparse
-import importlib
 import json
 import sys
 from pathlib import Path
@@ -32,8 +31,9 @@ import numpy as np
 from gymnasium.error import DependencyNotInstalled
 
 import scate_gym  # noqa: F401 - registers the environments
-from scate_gym.metrics import EpisodeLog, EpisodeMetrics, bump_fraction, summarize
-from scate_gym.recording import EpisodeRecorder, RecorderConfig, agent_debug, require_rerun
+from scate_gym.episode import load_agent, run_episode, run_episode_log
+from scate_gym.metrics import bump_fraction, summarize
+from scate_gym.recording import require_rerun
 from scate_gym.semantics import SemanticClass
 from scate_gym.vehicle import VehicleSpec, load_vehicle
 
@@ -61,102 +61,6 @@ _MODEL_HINT = (
     "it needs the scate_model package and torch: install them with "
     "'pip install -c constraints.txt .' from the repository (or 'pip install scate-gym')"
 )
-
-
-def load_agent(spec: str, vehicle: Any) -> Any:
-    """Instantiate an agent from ``"module:Class"``; ``Class.for_vehicle(vehicle)`` if it has it.
-
-    Raises:
-        ValueError: malformed string, module or class not found.
-    """
-    module_name, _, attr = spec.partition(":")
-    if not module_name or not attr:
-        raise ValueError(f"agent must be 'module:Class', got {spec!r}")
-    try:
-        cls = getattr(importlib.import_module(module_name), attr)
-    except (ImportError, AttributeError) as exc:
-        raise ValueError(f"cannot load agent {spec!r}: {exc}") from exc
-    factory = getattr(cls, "for_vehicle", None)
-    return factory(vehicle) if callable(factory) else cls()
-
-
-def run_episode(
-    env: gym.Env,
-    agent: Any,
-    seed: int,
-    *,
-    record: str | Path | None = None,
-    record_config: RecorderConfig | None = None,
-    max_steps: int | None = None,
-) -> EpisodeMetrics:
-    """Run one episode of ``agent`` on ``env`` from ``reset(seed=seed)`` and score it.
-
-    Args:
-        record: also write the episode to this Rerun ``.rrd`` file (observations, ``info``,
-            actions, rewards and the agent's ``debug()`` output, see
-            :mod:`scate_gym.recording`).
-        record_config: a :class:`~scate_gym.recording.RecorderConfig` for ``record``.
-        max_steps: stop after this many control steps even if the env has not ended the
-            episode (its outcome then stays ``running``).
-
-    Raises:
-        gymnasium.error.DependencyNotInstalled: ``record`` is given and rerun-sdk is missing.
-    """
-    log = run_episode_log(
-        env, agent, seed, record=record, record_config=record_config, max_steps=max_steps
-    )
-    return summarize(log)
-
-
-def run_episode_log(
-    env: gym.Env,
-    agent: Any,
-    seed: int,
-    *,
-    record: str | Path | None = None,
-    record_config: RecorderConfig | None = None,
-    max_steps: int | None = None,
-) -> EpisodeLog:
-    """:func:`run_episode`, returning the step-by-step :class:`EpisodeLog` instead of its score.
-
-    An agent with a ``terrain`` attribute (``scate_model.agents.OracleAgent``) is given the
-    episode's true terrain (``env.unwrapped.terrain``) after every reset.
-    """
-    if max_steps is not None and max_steps < 1:
-        raise ValueError(f"max_steps must be >= 1, got {max_steps}")
-    obs, info = env.reset(seed=seed)
-    if hasattr(agent, "terrain"):
-        agent.terrain = env.unwrapped.terrain
-    agent.reset()
-    log = EpisodeLog.start(env, info)
-    recorder = None
-    if record is not None:
-        base = env.unwrapped
-        recorder = EpisodeRecorder(
-            record,
-            base.terrain,
-            base.vehicle,
-            config=record_config,
-            recording_name=f"{base.vehicle.name} {base.terrain.name} seed {seed}",
-        )
-        recorder.log_reset(obs, info)
-    try:
-        done = False
-        while not done:
-            action = agent.act(obs, info)
-            if recorder is not None:
-                recorder.log_agent(action=action, agent_debug=agent_debug(agent))
-            obs, reward, terminated, truncated, info = env.step(action)
-            log.record(reward, info)
-            if recorder is not None:
-                recorder.log_step(obs, info, reward=reward)
-            done = terminated or truncated
-            if max_steps is not None and len(log.rewards) >= max_steps:
-                done = True
-    finally:
-        if recorder is not None:
-            recorder.close()
-    return log
 
 
 def make_policy_agent(

@@ -262,11 +262,12 @@ class RLAgent:
         policy: str | Path | None = None,
         method: str = "rl_ppo",
         policy_root: str | Path | None = None,
+        seed: int | None = None,
         **kwargs: Any,
     ) -> RLAgent:
         """The agent for ``vehicle``: ``policy`` if given, else
         ``<policy_root>/<method>/<vehicle.name>/`` (``policy_root`` defaults to
-        :data:`DEFAULT_POLICY_ROOT`)."""
+        :data:`DEFAULT_POLICY_ROOT`). ``seed`` is unused: the policy acts deterministically."""
         if policy is None:
             root = Path(policy_root) if policy_root is not None else DEFAULT_POLICY_ROOT
             policy = root / method / vehicle.name

@@ -1,0 +1,476 @@
+"""Tables and plots of a results folder: ``summary.md``, ``summary.json``, PNGs.
+
+Rates are over a cell's episodes with 95 % Wilson score intervals (exact enough for the 5-100
+episodes of a cell, and never outside [0, 1]); means are over the episodes that have the
+metric (time to goal over successes only). ``error`` episodes count in the denominator of every
+rate, as failures.
+
+- ``summary.md``: per vehicle, methods as rows (all scenes pooled); then per scene, vehicle x
+  method rows with the quantities the paper's findings are about (collisions, rollovers, wheel
+  impacts, speed, share of the path over bumps).
+- ``paths_<scene>.png``: per fixed-layout scene, every method's and vehicle's paths over the
+  terrain's semantic map (the paper's figure 5), one panel per vehicle.
+- ``rates.png``: success, rollover and collision rate per method and vehicle, with intervals.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+from collections import defaultdict
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from scate_gym.collect.dataset import atomic_write_bytes
+from scate_gym.semantics import SemanticClass
+
+__all__ = ["CellStats", "cell_stats", "wilson_interval", "write_report"]
+
+OUTCOMES = ("success", "rollover", "collision", "stuck", "timeout", "out_of_bounds", "error")
+
+
+def wilson_interval(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """95 % Wilson score interval of a rate ``k / n`` (``(0, 1)`` for ``n = 0``)."""
+    if n <= 0:
+        return (0.0, 1.0)
+    p = k / n
+    denom = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def _num(row: dict[str, str], key: str) -> float | None:
+    text = row.get(key, "")
+    if text in ("", None):
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        return None
+    return value if math.isfinite(value) else None
+
+
+class CellStats:
+    """Rates and means of a group of rows (one cell, or a pooled group)."""
+
+    def __init__(self, rows: Sequence[dict[str, str]]) -> None:
+        self.n = len(rows)
+        self.counts = {o: sum(r["outcome"] == o for r in rows) for o in OUTCOMES}
+        self.counts["other"] = self.n - sum(self.counts[o] for o in OUTCOMES)
+        self.means: dict[str, float | None] = {}
+        keys = (
+            "time_to_goal_s",
+            "path_ratio",
+            "mean_abs_roll_deg",
+            "max_abs_roll_deg",
+            "mean_abs_pitch_deg",
+            "max_abs_pitch_deg",
+            "mean_wheel_force_rel",
+            "peak_wheel_force_rel",
+            "chassis_strikes",
+            "barn_score",
+            "bump_fraction",
+        )
+        for key in keys:
+            values = [v for r in rows if (v := _num(r, key)) is not None]
+            self.means[key] = float(np.mean(values)) if values else None
+        speeds = [
+            p / t
+            for r in rows
+            if (p := _num(r, "path_length_m")) is not None and (t := _num(r, "time_s"))
+        ]
+        self.means["mean_speed_mps"] = float(np.mean(speeds)) if speeds else None
+        barn = [_num(r, "barn_score") or 0.0 for r in rows]  # error rows score 0
+        self.means["barn_score"] = float(np.mean(barn)) if barn else None
+
+    def rate(self, outcome: str) -> float:
+        return self.counts[outcome] / self.n if self.n else 0.0
+
+    def interval(self, outcome: str) -> tuple[float, float]:
+        return wilson_interval(self.counts[outcome], self.n)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "episodes": self.n,
+            "counts": dict(self.counts),
+            "rates": {o: self.rate(o) for o in ("success", "rollover", "collision")},
+            "ci95": {o: list(self.interval(o)) for o in ("success", "rollover", "collision")},
+            "means": dict(self.means),
+        }
+
+
+def cell_stats(
+    rows: Iterable[dict[str, str]], by: Sequence[str]
+) -> dict[tuple[str, ...], CellStats]:
+    """Group ``rows`` by the columns ``by`` (e.g. ``("vehicle", "method")``)."""
+    groups: dict[tuple[str, ...], list[dict[str, str]]] = defaultdict(list)
+    for r in rows:
+        groups[tuple(r[k] for k in by)].append(r)
+    return {k: CellStats(v) for k, v in groups.items()}
+
+
+def _fmt(value: float | None, digits: int = 2) -> str:
+    return "–" if value is None else f"{value:.{digits}f}"
+
+
+def _rate(stats: CellStats, outcome: str) -> str:
+    lo, hi = stats.interval(outcome)
+    return f"{stats.rate(outcome):.2f} [{lo:.2f}, {hi:.2f}]"
+
+
+def _scene_of(row: dict[str, str]) -> str:
+    return row["scene"]
+
+
+def summary_markdown(
+    rows: list[dict[str, str]],
+    suite: dict[str, Any],
+    *,
+    command: str | None = None,
+    version: str | None = None,
+) -> str:
+    """The ``summary.md`` text of ``rows`` (``results.csv`` rows) of ``suite`` (its dict)."""
+    methods = list(suite["methods"])
+    vehicles = list(suite["vehicles"])
+    lines = [f"# scate-bench `{suite['name']}` results", ""]
+    if suite.get("description"):
+        lines += [suite["description"], ""]
+    if command:
+        lines += [f"Made by `{command}`" + (f" with scate-gym {version}." if version else "."), ""]
+    total = (
+        len(suite["vehicles"])
+        * (len(suite["scenes"]) + suite["random_scenes"])
+        * len(suite["methods"])
+        * len(suite["seeds"])
+    )
+    lines += [
+        f"{len(rows)} of the suite's {total} episodes are in `results.csv`. Rates are over "
+        "the episodes of a row with 95 % Wilson intervals; `error` episodes count as failures. "
+        "Time to goal is the mean over successes; forces are relative to the static wheel load; "
+        "BARN = success x OT / clip(AT, 2 OT, 8 OT).",
+        "",
+    ]
+    head = (
+        "| method | episodes | success | rollover | collision | stuck / timeout / out / error "
+        "| time to goal [s] | path ratio | mean abs roll [deg] | mean wheel force | "
+        "peak wheel force | BARN |"
+    )
+    sep = "| " + " | ".join(["---"] * 12) + " |"
+    by_vm = cell_stats(rows, ("vehicle", "method"))
+    for v in vehicles:
+        present = [m for m in methods if (v, m) in by_vm]
+        if not present:
+            continue
+        lines += [f"## {v}", "", head, sep]
+        for m in present:
+            s = by_vm[(v, m)]
+            c = s.counts
+            lines.append(
+                f"| {m} | {s.n} | {_rate(s, 'success')} | {_rate(s, 'rollover')} | "
+                f"{_rate(s, 'collision')} | {c['stuck']} / {c['timeout']} / "
+                f"{c['out_of_bounds']} / {c['error']} | {_fmt(s.means['time_to_goal_s'], 1)} | "
+                f"{_fmt(s.means['path_ratio'])} | {_fmt(s.means['mean_abs_roll_deg'], 1)} | "
+                f"{_fmt(s.means['mean_wheel_force_rel'])} | "
+                f"{_fmt(s.means['peak_wheel_force_rel'])} | {_fmt(s.means['barn_score'])} |"
+            )
+        lines.append("")
+    by_svm = cell_stats(rows, ("scene", "vehicle", "method"))
+    scenes = list(dict.fromkeys(_scene_of(r) for r in rows))
+    order = {s: i for i, s in enumerate([*suite["scenes"], "random"])}
+    scenes.sort(key=lambda s: order.get(s, len(order)))
+    lines += ["## By scene", ""]
+    lines += [
+        "Per scene (all `random` terrains pooled): success / rollover / collision counts over "
+        "the episodes, mean and peak vertical wheel force / static load, mean speed (path "
+        "length / episode time), share of the path over BUMP cells, path ratio.",
+        "",
+    ]
+    for scene in scenes:
+        lines += [
+            f"### {scene}",
+            "",
+            "| vehicle | method | episodes | success | rollover | collision | mean wheel force | "
+            "peak wheel force | mean speed [m/s] | over bumps | path ratio |",
+            "| " + " | ".join(["---"] * 11) + " |",
+        ]
+        for v in vehicles:
+            for m in methods:
+                s = by_svm.get((scene, v, m))
+                if s is None:
+                    continue
+                c = s.counts
+                lines.append(
+                    f"| {v} | {m} | {s.n} | {c['success']} | {c['rollover']} | "
+                    f"{c['collision']} | {_fmt(s.means['mean_wheel_force_rel'], 3)} | "
+                    f"{_fmt(s.means['peak_wheel_force_rel'])} | "
+                    f"{_fmt(s.means['mean_speed_mps'])} | {_fmt(s.means['bump_fraction'])} | "
+                    f"{_fmt(s.means['path_ratio'])} |"
+                )
+        lines.append("")
+    errors = [r for r in rows if r["outcome"] == "error"]
+    if errors:
+        lines += ["## Errors", ""]
+        for r in errors[:20]:
+            lines.append(f"- `{r['key']}`: {r['error']}")
+        if len(errors) > 20:
+            lines.append(f"- … and {len(errors) - 20} more (see `results.csv`)")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _save(fig: Any, path: Path, dpi: int = 110) -> None:
+    buf = io.BytesIO()
+    fig.savefig(buf, dpi=dpi, format="png")
+    atomic_write_bytes(path, buf.getvalue())
+
+
+_CLASS_COLOURS = [  # indexed by SemanticClass id
+    "#c8b99a",  # ground
+    "#e8dcc0",  # trail
+    "#9e8a6a",  # rough
+    "#d08c3c",  # bump
+    "#6b5a45",  # pothole
+    "#b0a27a",  # slope
+    "#1b5e20",  # tree
+    "#7cb342",  # bush
+    "#6d4c41",  # pillar
+    "#616161",  # rock
+]
+assert len(_CLASS_COLOURS) == len(SemanticClass)
+
+
+def paths_png(
+    path: Path, scene: str, rows: list[dict[str, str]], out: Path, suite: dict[str, Any]
+) -> Path | None:
+    """Figure 5: every method's and vehicle's paths over ``scene``'s semantic map."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.colors import ListedColormap
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Circle
+
+    from scate_gym.bench.runner import path_file
+    from scate_gym.terrain import generate
+    from scate_gym.terrain_spec import load_scene
+
+    spec = load_scene(scene)
+    if spec.layout_seed is None:
+        return None
+    terrain = generate(spec, spec.layout_seed)
+    vehicles = [v for v in suite["vehicles"] if any(r["vehicle"] == v for r in rows)]
+    methods = list(suite["methods"])
+    if not vehicles:
+        return None
+    x0, x1, y0, y1 = terrain.extent()
+    panel_h = max(2.5, 9.0 * (y1 - y0) / max(x1 - x0, 1e-6))
+    fig = Figure(figsize=(10.5, panel_h * len(vehicles) + 0.6))
+    FigureCanvasAgg(fig)
+    cmap = ListedColormap(_CLASS_COLOURS)
+    colours = {
+        m: c
+        for m, c in zip(methods, _method_colours(len(methods)), strict=True)  # stable per suite
+    }
+    shade = terrain.heights_m - np.median(terrain.heights_m)
+    for i, v in enumerate(vehicles):
+        ax = fig.add_subplot(len(vehicles), 1, i + 1)
+        ax.imshow(
+            terrain.classes,
+            origin="lower",
+            extent=(x0, x1, y0, y1),
+            cmap=cmap,
+            vmin=-0.5,
+            vmax=len(_CLASS_COLOURS) - 0.5,
+            interpolation="nearest",
+        )
+        ax.contour(
+            np.linspace(x0, x1, shade.shape[1]),
+            np.linspace(y0, y1, shade.shape[0]),
+            shade,
+            levels=8,
+            colors="k",
+            linewidths=0.3,
+            alpha=0.4,
+        )
+        for ob in terrain.obstacles:
+            colour = _CLASS_COLOURS[int(ob.semantic_class)]
+            ax.add_patch(Circle(ob.position_m[:2], ob.footprint_radius_m, color=colour, lw=0))
+        for m in methods:
+            labelled = False
+            for r in rows:
+                if r["vehicle"] != v or r["method"] != m:
+                    continue
+                f = path_file(out, r["key"])
+                if not f.is_file():
+                    continue
+                pos = np.load(f)
+                ax.plot(
+                    pos[:, 0],
+                    pos[:, 1],
+                    color=colours[m],
+                    lw=1.2,
+                    alpha=0.85,
+                    label=None if labelled else f"{m}",
+                )
+                end = "x" if r["outcome"] in ("collision", "rollover") else None
+                if end:
+                    ax.plot(pos[-1, 0], pos[-1, 1], end, color=colours[m], ms=8, mew=2)
+                labelled = True
+        s, g = terrain.start, terrain.goal
+        ax.plot(s.x_m, s.y_m, "o", color="white", mec="black", ms=8)
+        ax.add_patch(Circle((g.x_m, g.y_m), terrain.goal_radius_m, fill=False, ec="k", lw=1.5))
+        ax.plot(g.x_m, g.y_m, "*", color="white", mec="black", ms=12)
+        ax.set_xlim(x0, x1)
+        ax.set_ylim(y0, y1)
+        ax.set_aspect("equal")
+        ax.set_title(f"{v}", fontsize=10, loc="left")
+        ax.set_ylabel("y [m]")
+        ax.legend(loc="upper left", fontsize=7, ncol=4, framealpha=0.7)
+    fig.axes[-1].set_xlabel("x [m]  (x: collision or rollover; colours behind: semantic class)")
+    fig.suptitle(f"{scene}: paths of every method and vehicle (suite {suite['name']})")
+    fig.tight_layout()
+    _save(fig, path)
+    return path
+
+
+def _method_colours(n: int) -> list[Any]:
+    from matplotlib import colormaps
+
+    cmap = colormaps["tab10" if n <= 10 else "tab20"]
+    return [cmap(i % cmap.N) for i in range(n)]
+
+
+def rates_png(path: Path, rows: list[dict[str, str]], suite: dict[str, Any]) -> Path | None:
+    """Bar charts of the success, rollover and collision rates per method and vehicle."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    stats = cell_stats(rows, ("vehicle", "method"))
+    vehicles = [v for v in suite["vehicles"] if any(k[0] == v for k in stats)]
+    methods = [m for m in suite["methods"] if any(k[1] == m for k in stats)]
+    if not vehicles:
+        return None
+    fig = Figure(figsize=(max(8.0, 0.9 * len(methods) * len(vehicles) ** 0.5 + 4), 8.5))
+    FigureCanvasAgg(fig)
+    width = 0.8 / len(vehicles)
+    x = np.arange(len(methods))
+    for i, outcome in enumerate(("success", "rollover", "collision")):
+        ax = fig.add_subplot(3, 1, i + 1)
+        for j, v in enumerate(vehicles):
+            values, lo, hi = [], [], []
+            for m in methods:
+                s = stats.get((v, m))
+                rate = s.rate(outcome) if s else np.nan
+                a, b = s.interval(outcome) if s else (np.nan, np.nan)
+                values.append(rate)
+                lo.append(rate - a)
+                hi.append(b - rate)
+            ax.bar(
+                x + (j - (len(vehicles) - 1) / 2) * width,
+                values,
+                width,
+                yerr=[lo, hi],
+                capsize=2,
+                label=v,
+                error_kw={"lw": 0.8},
+            )
+        ax.set_ylim(0, 1.05)
+        ax.set_ylabel(f"{outcome} rate")
+        ax.set_xticks(x)
+        ax.set_xticklabels(methods if i == 2 else [""] * len(methods), rotation=30, ha="right")
+        ax.grid(axis="y", alpha=0.3)
+        if i == 0:
+            ax.legend(fontsize=8, ncol=len(vehicles))
+    fig.suptitle(f"suite {suite['name']}: rates per method and vehicle (95 % Wilson intervals)")
+    fig.tight_layout()
+    _save(fig, path)
+    return path
+
+
+def write_report(
+    out: str | Path,
+    *,
+    command: str | None = None,
+    plots: bool = True,
+) -> list[Path]:
+    """Write ``summary.md``, ``summary.json`` and (``plots``) the PNGs of the results folder
+    ``out``; the files written.
+
+    Raises:
+        ValueError: ``out`` is not a scate-bench results folder.
+    """
+    from scate_gym.bench.runner import MANIFEST, ResultsStore
+    from scate_gym.bench.suite import parse_suite
+
+    out = Path(out)
+    manifest_path = out / MANIFEST
+    if not manifest_path.is_file():
+        raise ValueError(f"{out} is not a scate-bench results folder (no {MANIFEST})")
+    manifest = json.loads(manifest_path.read_text())
+    suite_dict = manifest["suite"]
+    suite = parse_suite(_toml_form(suite_dict), where=str(manifest_path))
+    store = ResultsStore(out, suite)
+    rows = list(store.rows.values())
+    written = []
+    text = summary_markdown(
+        rows, suite_dict, command=command, version=manifest.get("package_version")
+    )
+    atomic_write_bytes(out / "summary.md", (text + "\n").encode())
+    written.append(out / "summary.md")
+    summary = {
+        "suite": suite_dict["name"],
+        "digest": manifest["digest"],
+        "package_version": manifest.get("package_version"),
+        "episodes": len(rows),
+        "by_vehicle_method": {
+            f"{v}/{m}": s.as_dict() for (v, m), s in cell_stats(rows, ("vehicle", "method")).items()
+        },
+        "by_scene_vehicle_method": {
+            "/".join(k): s.as_dict()
+            for k, s in cell_stats(rows, ("scene", "vehicle", "method")).items()
+        },
+    }
+    atomic_write_bytes(out / "summary.json", json.dumps(summary, indent=2).encode())
+    written.append(out / "summary.json")
+    if plots and rows:
+        for scene in suite_dict["scenes"]:
+            scene_rows = [r for r in rows if r["scene"] == scene and r["outcome"] != "error"]
+            if scene_rows:
+                p = paths_png(out / f"paths_{scene}.png", scene, scene_rows, out, suite_dict)
+                if p:
+                    written.append(p)
+        p = rates_png(out / "rates.png", rows, suite_dict)
+        if p:
+            written.append(p)
+    return written
+
+
+def _toml_form(suite: dict[str, Any]) -> dict[str, Any]:
+    """The suite dict of a manifest back in the form of a suite file (for :func:`parse_suite`)."""
+    from scate_gym.bench.suite import METHODS
+
+    agents = {
+        name: {"agent": m["agent"], "kwargs": m["kwargs"], "description": m["description"]}
+        for name, m in suite["methods"].items()
+        if name not in METHODS or METHODS[name].as_dict() != {**m, "kwargs": dict(m["kwargs"])}
+    }
+    raw = {
+        "name": suite["name"],
+        "description": suite.get("description", ""),
+        "vehicles": suite["vehicles"],
+        "random_scenes": suite["random_scenes"],
+        "methods": list(suite["methods"]),
+        "seeds": suite["seeds"],
+        "env": suite["env"],
+        "sensor": suite["sensor"],
+    }
+    if suite["scenes"]:
+        raw["scenes"] = suite["scenes"]
+    if suite.get("max_steps") is not None:
+        raw["max_steps"] = suite["max_steps"]
+    if agents:
+        raw["agents"] = agents
+    return raw

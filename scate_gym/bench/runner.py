@@ -1,0 +1,512 @@
+"""The benchmark engine: run a suite's episodes as independent jobs, append results as they end.
+
+``run_suite(suite, out)`` writes into the folder ``out``:
+
+- ``suite.json``: the suite (its content and sha256), the package version, and one record per
+  invocation (executor, workers, episodes run, wall time). A folder holding another suite is
+  refused before anything runs.
+- ``results.csv``: one row per episode (:data:`RESULT_FIELDS`), appended and flushed to disk
+  as each episode ends. A rerun skips the episodes already in it, so an interrupted run loses
+  at most the episodes in flight; a torn last line (killed mid-write) is dropped on reopen.
+- ``paths/<vehicle>__<scene>__<method>__<seed>.npy``: the episode's ``(N, 3)`` float32 world
+  positions [m], for the path plots.
+
+Each job builds its own env and agent from nothing but the job, so an episode's row depends
+only on (suite, job): the same whichever worker or executor ran it, in any order. Torch and
+numba are pinned to ``threads`` threads per job for the same reason (reductions split over a
+different thread count round differently). ``wall_s`` is the one column that differs between
+runs.
+
+Executors: ``local`` (``workers`` processes, spawned; 1 runs in this process) and ``ray``
+(``ray.init(address)``; extra ``dist``; every node needs this package installed). An agent or
+env that raises inside an episode gives a row with outcome ``error`` and the message, and the
+suite goes on.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import sys
+import time
+import traceback
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from scate_gym import __version__
+from scate_gym.bench.suite import Job, Suite
+from scate_gym.collect.dataset import atomic_write_bytes
+
+__all__ = [
+    "EXECUTORS",
+    "RESULT_FIELDS",
+    "BenchError",
+    "ResultsStore",
+    "RunReport",
+    "execute",
+    "path_file",
+    "preflight",
+    "run_job",
+    "run_suite",
+]
+
+EXECUTORS = ("local", "ray")
+RESULTS_CSV = "results.csv"
+MANIFEST = "suite.json"
+PATHS_DIR = "paths"
+
+JOB_FIELDS = ("key", "vehicle", "scene", "terrain_seed", "method", "seed")
+METRIC_FIELDS = (
+    "outcome",
+    "success",
+    "steps",
+    "time_s",
+    "time_to_goal_s",
+    "path_length_m",
+    "straight_line_m",
+    "path_ratio",
+    "mean_abs_roll_deg",
+    "max_abs_roll_deg",
+    "mean_abs_pitch_deg",
+    "max_abs_pitch_deg",
+    "mean_wheel_force_rel",
+    "peak_wheel_force_rel",
+    "chassis_strikes",
+    "total_reward",
+    "barn_score",
+    "bump_fraction",
+)
+RESULT_FIELDS: tuple[str, ...] = (*JOB_FIELDS, *METRIC_FIELDS, "error", "wall_s")
+"""Columns of ``results.csv``: the job, :class:`scate_gym.metrics.EpisodeMetrics`, the
+fraction of the path over BUMP cells (:func:`scate_gym.metrics.bump_fraction`), the error
+message of an ``error`` row, and the episode's wall time [s]."""
+
+
+class BenchError(ValueError):
+    """A suite cannot run as asked (bad suite, missing checkpoint, foreign output folder)."""
+
+
+# --------------------------------------------------------------------------- one episode
+def path_file(out: str | Path, key: str) -> Path:
+    """Where the positions of the episode ``key`` are stored under the results folder."""
+    return Path(out) / PATHS_DIR / (key.replace("/", "__").replace("@", "-") + ".npy")
+
+
+def _pin_threads(threads: int) -> None:
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ[var] = str(threads)
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(threads)
+    if "numba" in sys.modules:
+        numba = sys.modules["numba"]
+        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+
+
+def _format(value: Any) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return str(value)
+    if isinstance(value, float):
+        return repr(value) if math.isfinite(value) else ""
+    return str(value)
+
+
+def run_job(payload: dict[str, Any]) -> dict[str, str]:
+    """Run one episode; the row of ``results.csv`` (every value a string).
+
+    ``payload``: ``job`` (the :class:`Job` fields), ``env`` (``gym.make`` keywords),
+    ``agent`` / ``agent_kwargs`` (the method), ``max_steps``, ``threads``, and ``out`` (the
+    results folder, for the path file). Never raises for a failing agent or env: the row then
+    has outcome ``error`` and the message.
+    """
+    import gymnasium as gym
+
+    import scate_gym  # noqa: F401 - registers the env in a fresh worker
+    from scate_gym.episode import load_agent, run_episode_log
+    from scate_gym.metrics import bump_fraction, summarize
+    from scate_gym.vehicle import load_vehicle
+
+    job = Job(**payload["job"])
+    threads = int(payload.get("threads", 1))
+    row: dict[str, Any] = {"key": job.key, **asdict(job)}
+    t0 = time.perf_counter()
+    env = None
+    torch_threads = sys.modules["torch"].get_num_threads() if "torch" in sys.modules else None
+    try:
+        _pin_threads(threads)
+        vehicle = load_vehicle(job.vehicle)
+        agent = load_agent(
+            payload["agent"], vehicle, seed=job.seed, **dict(payload.get("agent_kwargs", {}))
+        )
+        env = gym.make("ScaTE-OffRoad-v0", **payload["env"])
+        _pin_threads(threads)  # the agent or env may have imported torch/numba just now
+        options = None if job.terrain_seed is None else {"terrain_seed": job.terrain_seed}
+        log = run_episode_log(
+            env, agent, job.seed, max_steps=payload.get("max_steps"), options=options
+        )
+        metrics = summarize(log)
+        positions = np.asarray(log.positions_m, dtype=np.float64)
+        row.update(metrics.as_dict())
+        row["bump_fraction"] = bump_fraction(env.unwrapped.terrain, positions)
+        out = payload.get("out")
+        if out:
+            buf = io.BytesIO()
+            np.save(buf, positions.astype(np.float32))
+            atomic_write_bytes(path_file(out, job.key), buf.getvalue())
+        row["error"] = ""
+    except Exception as exc:  # an episode's failure is a result, not the suite's end
+        last = traceback.extract_tb(exc.__traceback__)[-1:]
+        where = f" at {Path(last[0].filename).name}:{last[0].lineno}" if last else ""
+        message = f"{type(exc).__name__}: {exc}{where}".replace("\n", " ").replace("\r", " ")
+        row = {"key": job.key, **asdict(job), "outcome": "error", "success": False}
+        row["error"] = message[:1000]
+    finally:
+        if env is not None:
+            env.close()
+        if torch_threads is not None:
+            sys.modules["torch"].set_num_threads(torch_threads)
+    row["wall_s"] = round(time.perf_counter() - t0, 3)
+    return {k: _format(row.get(k)) for k in RESULT_FIELDS}
+
+
+# --------------------------------------------------------------------------- executors
+def _local(payloads: list[dict[str, Any]], workers: int) -> Iterator[dict[str, str]]:
+    if workers == 1:
+        for p in payloads:
+            yield run_job(p)
+        return
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures.process import BrokenProcessPool
+
+    saved = {v: os.environ.get(v) for v in ("OMP_NUM_THREADS", "NUMBA_NUM_THREADS")}
+    threads = str(payloads[0].get("threads", 1)) if payloads else "1"
+    os.environ["OMP_NUM_THREADS"] = threads
+    os.environ["NUMBA_NUM_THREADS"] = threads  # a worker's numba pool: no oversubscription
+    try:
+        with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
+            futures = [pool.submit(run_job, p) for p in payloads]
+            try:
+                for fut in as_completed(futures):
+                    yield fut.result()
+            except BrokenProcessPool as exc:
+                raise RuntimeError(
+                    "a worker process died (out of memory or a crash in native code); the "
+                    "finished episodes are saved: rerun the same command to resume"
+                ) from exc
+            finally:
+                for fut in futures:
+                    fut.cancel()
+    finally:
+        for var, value in saved.items():
+            if value is None:
+                os.environ.pop(var, None)
+            else:
+                os.environ[var] = value
+
+
+def _ray(
+    payloads: list[dict[str, Any]], workers: int, address: str | None
+) -> Iterator[dict[str, str]]:
+    try:
+        import ray
+    except ImportError as exc:
+        raise BenchError(
+            "--executor ray needs Ray: pip install -c constraints.txt 'scate-gym[dist]'"
+        ) from exc
+    started = not ray.is_initialized()
+    if started:
+        kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
+        if address:
+            kwargs["address"] = address
+        else:
+            kwargs["num_cpus"] = workers
+        ray.init(**kwargs)
+    try:
+        task = ray.remote(num_cpus=1, max_retries=0)(run_job)
+        pending = [task.remote(p) for p in payloads]
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            yield ray.get(done[0])
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def execute(
+    payloads: list[dict[str, Any]],
+    executor: str = "local",
+    *,
+    workers: int = 1,
+    address: str | None = None,
+) -> Iterator[dict[str, str]]:
+    """Run ``payloads`` (see :func:`run_job`), yielding rows in the order episodes finish.
+
+    Raises:
+        BenchError: unknown executor, ``workers < 1``, Ray missing.
+    """
+    if executor not in EXECUTORS:
+        raise BenchError(f"unknown executor {executor!r}; valid executors are {list(EXECUTORS)}")
+    if workers < 1:
+        raise BenchError(f"workers must be >= 1, got {workers}")
+    if address and executor != "ray":
+        raise BenchError("--address is for --executor ray")
+    if executor == "ray":
+        return _ray(payloads, workers, address)
+    return _local(payloads, workers)
+
+
+# --------------------------------------------------------------------------- results folder
+class ResultsStore:
+    """The results folder of one suite: ``suite.json``, ``results.csv``, ``paths/``.
+
+    Raises (on construction):
+        BenchError: the folder holds results of another suite, or a ``results.csv`` with
+            other columns.
+    """
+
+    def __init__(self, out: str | Path, suite: Suite) -> None:
+        self.out = Path(out)
+        self.suite = suite
+        self.csv_path = self.out / RESULTS_CSV
+        self.manifest_path = self.out / MANIFEST
+        if self.out.exists() and not self.out.is_dir():
+            raise BenchError(f"--out {self.out} is a file, not a folder")
+        self.manifest = self._manifest()
+        self.rows: dict[str, dict[str, str]] = self._load_rows()
+
+    def _manifest(self) -> dict[str, Any]:
+        if self.manifest_path.is_file():
+            try:
+                manifest = json.loads(self.manifest_path.read_text())
+            except json.JSONDecodeError as exc:
+                raise BenchError(f"corrupt {self.manifest_path}: {exc}") from exc
+            if manifest.get("digest") != self.suite.digest():
+                raise BenchError(
+                    f"{self.out} holds results of suite {manifest.get('suite', {}).get('name')!r} "
+                    f"(digest {str(manifest.get('digest'))[:12]}), not of suite "
+                    f"{self.suite.name!r} as given now (digest {self.suite.digest()[:12]}); "
+                    "use another --out folder"
+                )
+            return manifest
+        if self.csv_path.exists():
+            raise BenchError(
+                f"{self.out} has a {RESULTS_CSV} but no {MANIFEST}: not a scate-bench folder "
+                "of this suite; use another --out folder"
+            )
+        return {
+            "suite": self.suite.as_dict(),
+            "digest": self.suite.digest(),
+            "package_version": __version__,
+            "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            "runs": [],
+        }
+
+    def _load_rows(self) -> dict[str, dict[str, str]]:
+        if not self.csv_path.is_file():
+            return {}
+        text = self.csv_path.read_text()
+        if text and not text.endswith("\n"):  # torn last line of a killed run
+            text = text[: text.rfind("\n") + 1]
+            atomic_write_bytes(self.csv_path, text.encode())
+        reader = csv.DictReader(io.StringIO(text))
+        if reader.fieldnames is not None and tuple(reader.fieldnames) != RESULT_FIELDS:
+            raise BenchError(
+                f"{self.csv_path} has the columns {reader.fieldnames}, this scate-bench writes "
+                f"{list(RESULT_FIELDS)}; use another --out folder"
+            )
+        rows = {}
+        for row in reader:
+            if None in row or any(v is None for v in row.values()):
+                continue  # a short row: treated as not run
+            rows[row["key"]] = row
+        return rows
+
+    def done(self, *, retry_errors: bool = False) -> set[str]:
+        """Keys of the episodes already in ``results.csv`` (``error`` rows excluded with
+        ``retry_errors``)."""
+        return {k for k, r in self.rows.items() if not (retry_errors and r["outcome"] == "error")}
+
+    def write_manifest(self) -> None:
+        self.out.mkdir(parents=True, exist_ok=True)
+        blob = json.dumps(self.manifest, indent=2, default=str).encode()
+        atomic_write_bytes(self.manifest_path, blob)
+
+    def drop(self, keys: Iterable[str]) -> None:
+        """Remove rows (``error`` rows to be retried), rewriting ``results.csv`` atomically."""
+        keys = set(keys)
+        if not keys:
+            return
+        for k in keys:
+            self.rows.pop(k, None)
+        buf = io.StringIO()
+        writer = csv.DictWriter(buf, RESULT_FIELDS, lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(self.rows.values())
+        atomic_write_bytes(self.csv_path, buf.getvalue().encode())
+
+    def append(self, row: dict[str, str]) -> None:
+        """Append one row and flush it to disk."""
+        self.out.mkdir(parents=True, exist_ok=True)
+        new = not self.csv_path.exists() or self.csv_path.stat().st_size == 0
+        with open(self.csv_path, "a", newline="") as fh:
+            writer = csv.DictWriter(fh, RESULT_FIELDS, lineterminator="\n")
+            if new:
+                writer.writeheader()
+            writer.writerow(row)
+            fh.flush()
+            os.fsync(fh.fileno())
+        self.rows[row["key"]] = row
+
+
+# --------------------------------------------------------------------------- the suite
+def preflight(suite: Suite, jobs: list[Job]) -> None:
+    """Build every (vehicle, method) agent of ``jobs`` once, before any episode runs.
+
+    Raises:
+        BenchError: listing every agent that cannot be built (a missing checkpoint or
+            policy with the command that makes it, a missing extra, a bad keyword).
+    """
+    from scate_gym.episode import load_agent
+    from scate_gym.vehicle import load_vehicle
+
+    problems = []
+    for vehicle, method in dict.fromkeys((j.vehicle, j.method) for j in jobs):
+        spec = suite.methods[method]
+        try:
+            load_agent(spec.agent, load_vehicle(vehicle), seed=0, **dict(spec.kwargs))
+        except Exception as exc:
+            problems.append(f"- {method} on {vehicle}: {type(exc).__name__}: {exc}")
+    if problems:
+        raise BenchError(
+            f"suite {suite.name!r}: {len(problems)} agent(s) cannot be built, nothing was "
+            "run:\n" + "\n".join(problems)
+        )
+
+
+@dataclass(frozen=True)
+class RunReport:
+    """What one :func:`run_suite` call did."""
+
+    out: Path
+    episodes_total: int
+    """Episodes selected (done before or now)."""
+    episodes_run: int
+    """Episodes run by this call."""
+    episodes_skipped: int
+    """Episodes already in ``results.csv``, skipped."""
+    errors: int
+    """Rows with outcome ``error`` among those run now."""
+    wall_s: float
+    """Wall time of this call [s]."""
+
+
+def payload_for(suite: Suite, job: Job, out: Path | None, threads: int) -> dict[str, Any]:
+    """The picklable description of ``job`` that :func:`run_job` runs."""
+    spec = suite.methods[job.method]
+    return {
+        "job": asdict(job),
+        "env": suite.env_kwargs(job),
+        "agent": spec.agent,
+        "agent_kwargs": dict(spec.kwargs),
+        "max_steps": suite.max_steps,
+        "threads": threads,
+        "out": str(out) if out is not None else None,
+    }
+
+
+def run_suite(
+    suite: Suite,
+    out: str | Path,
+    *,
+    jobs: list[Job] | None = None,
+    executor: str = "local",
+    workers: int = 1,
+    address: str | None = None,
+    threads: int = 1,
+    retry_errors: bool = False,
+    check_agents: bool = True,
+    progress: bool = True,
+    on_row: Callable[[dict[str, str]], None] | None = None,
+) -> RunReport:
+    """Run the episodes of ``jobs`` (default: all of ``suite``) not yet in ``out``.
+
+    Args:
+        out: the results folder (created).
+        executor, workers, address: see :func:`execute`.
+        threads: torch/numba threads per episode (part of what makes a row reproducible).
+        retry_errors: run again the episodes recorded as ``error``.
+        check_agents: :func:`preflight` first.
+        progress: a tqdm bar on stderr with the time left.
+        on_row: called with each row as it is saved.
+
+    Raises:
+        BenchError: see :class:`ResultsStore`, :func:`preflight`, :func:`execute`.
+    """
+    if threads < 1:
+        raise BenchError(f"threads must be >= 1, got {threads}")
+    if executor not in EXECUTORS:
+        raise BenchError(f"unknown executor {executor!r}; valid executors are {list(EXECUTORS)}")
+    jobs = suite.jobs() if jobs is None else list(jobs)
+    store = ResultsStore(out, suite)
+    if retry_errors:
+        store.drop(k for k, r in store.rows.items() if r["outcome"] == "error")
+    done = store.done()
+    pending = [j for j in jobs if j.key not in done]
+    if pending and check_agents:
+        preflight(suite, pending)
+    t0 = time.perf_counter()
+    record = {
+        "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "package_version": __version__,
+        "executor": executor,
+        "workers": workers,
+        "threads": threads,
+        "episodes_selected": len(jobs),
+        "episodes_pending": len(pending),
+        "episodes_run": 0,
+        "wall_s": 0.0,
+        "finished": False,
+    }
+    store.manifest["runs"].append(record)
+    store.write_manifest()
+    payloads = [payload_for(suite, j, store.out, threads) for j in pending]
+    errors = 0
+    bar = None
+    if progress and pending:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(pending), desc=f"scate-bench {suite.name}", unit="ep", smoothing=0.1)
+    try:
+        for row in execute(payloads, executor, workers=workers, address=address):
+            store.append(row)
+            errors += row["outcome"] == "error"
+            record["episodes_run"] += 1
+            record["wall_s"] = round(time.perf_counter() - t0, 1)
+            if bar is not None:
+                bar.set_postfix_str(f"{row['key']}: {row['outcome']}", refresh=False)
+                bar.update(1)
+            if on_row is not None:
+                on_row(row)
+        record["finished"] = True
+    finally:
+        if bar is not None:
+            bar.close()
+        record["wall_s"] = round(time.perf_counter() - t0, 1)
+        store.write_manifest()
+    return RunReport(
+        out=store.out,
+        episodes_total=len(jobs),
+        episodes_run=record["episodes_run"],
+        episodes_skipped=len(jobs) - len(pending),
+        errors=errors,
+        wall_s=record["wall_s"],
+    )

@@ -1,0 +1,132 @@
+"""``scate-bench``: run a benchmark suite and write its results, tables and plots.
+
+Example::
+
+    scate-bench --suite quick --out results/quick
+    scate-bench --suite paper --out results/paper --workers 2
+    scate-bench --suite paper --out results/paper --methods scate,oracle --seeds 3
+    scate-bench --suite tiny.toml --out /tmp/tiny --executor ray [--address HOST:PORT]
+    scate-bench report results/paper
+
+Rerunning the same command resumes: the episodes already in ``DIR/results.csv`` are skipped.
+``--vehicles``, ``--scenes``, ``--methods`` and ``--seeds K`` (the first K seeds) run part of a
+suite into the same folder; the rest can follow later. The run prints how many episodes it ran
+and its wall time, and records both in ``DIR/suite.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+import time
+
+from scate_gym.bench.runner import EXECUTORS, BenchError, run_suite
+from scate_gym.bench.suite import load_suite, suite_names
+
+__all__ = ["main"]
+
+
+def _list(text: str | None) -> list[str] | None:
+    if text is None:
+        return None
+    return [t.strip() for t in text.split(",") if t.strip()]
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="scate-bench", description=__doc__.splitlines()[0])
+    ap.add_argument(
+        "--suite",
+        help=f"suite name ({', '.join(suite_names()) or 'none found'}) or a suite TOML path",
+    )
+    ap.add_argument("--out", help="results folder (created; rerun to resume)")
+    ap.add_argument("--vehicles", help="comma-separated subset of the suite's vehicles")
+    ap.add_argument("--scenes", help="comma-separated subset of the suite's scenes ('random')")
+    ap.add_argument("--methods", help="comma-separated subset of the suite's methods")
+    ap.add_argument("--seeds", type=int, metavar="K", help="run only the first K seeds")
+    ap.add_argument("--executor", choices=EXECUTORS, default="local")
+    ap.add_argument("--workers", type=int, default=1, help="parallel episodes (default 1)")
+    ap.add_argument("--address", help="Ray cluster address (--executor ray; default: local)")
+    ap.add_argument(
+        "--threads", type=int, default=1, help="torch/numba threads per episode (default 1)"
+    )
+    ap.add_argument(
+        "--retry-errors", action="store_true", help="run again the episodes recorded as error"
+    )
+    ap.add_argument("--no-plots", action="store_true", help="write the tables only")
+    ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    return ap
+
+
+def _report_main(argv: list[str]) -> int:
+    from scate_gym.bench.report import write_report
+
+    ap = argparse.ArgumentParser(prog="scate-bench report", description="rewrite the tables")
+    ap.add_argument("out", help="a scate-bench results folder")
+    ap.add_argument("--no-plots", action="store_true")
+    args = ap.parse_args(argv)
+    try:
+        for path in write_report(args.out, plots=not args.no_plots):
+            print(f"wrote {path}")
+    except (ValueError, BenchError) as exc:
+        print(f"scate-bench report: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["report"]:
+        return _report_main(argv[1:])
+    args = _parser().parse_args(argv)
+    if not args.suite or not args.out:
+        print("scate-bench: error: --suite and --out are required", file=sys.stderr)
+        return 2
+    from scate_gym.bench.report import write_report
+
+    command = "scate-bench " + shlex.join(argv)
+    try:
+        suite = load_suite(args.suite)
+        jobs = suite.select(
+            vehicles=_list(args.vehicles),
+            scenes=_list(args.scenes),
+            methods=_list(args.methods),
+            seeds=args.seeds,
+        )
+        t0 = time.perf_counter()
+        report = run_suite(
+            suite,
+            args.out,
+            jobs=jobs,
+            executor=args.executor,
+            workers=args.workers,
+            address=args.address,
+            threads=args.threads,
+            retry_errors=args.retry_errors,
+            progress=not args.quiet,
+        )
+        written = write_report(args.out, command=command, plots=not args.no_plots)
+        total_s = time.perf_counter() - t0
+    except (ValueError, BenchError) as exc:
+        print(f"scate-bench: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(
+            f"scate-bench: interrupted; finished episodes are in {args.out}/results.csv, "
+            "rerun the same command to resume",
+            file=sys.stderr,
+        )
+        return 130
+    print(
+        f"suite {suite.name}: {report.episodes_run} episode(s) run, "
+        f"{report.episodes_skipped} already done, {report.errors} error(s); "
+        f"episodes {report.wall_s:.1f} s, total with report {total_s:.1f} s "
+        f"({args.executor}, {args.workers} worker(s))"
+    )
+    for path in written:
+        print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
