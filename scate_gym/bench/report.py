@@ -181,7 +181,9 @@ def summary_markdown(
         lines.append("")
     by_svm = cell_stats(rows, ("scene", "vehicle", "method"))
     scenes = list(dict.fromkeys(_scene_of(r) for r in rows))
-    order = {s: i for i, s in enumerate([*suite["scenes"], "random"])}
+    from scate_gym.bench.suite import scene_id
+
+    order = {s: i for i, s in enumerate([*map(scene_id, suite["scenes"]), "random"])}
     scenes.sort(key=lambda s: order.get(s, len(order)))
     lines += ["## By scene", ""]
     lines += [
@@ -330,7 +332,7 @@ def paths_png(
         ax.set_ylabel("y [m]")
         ax.legend(loc="upper left", fontsize=7, ncol=4, framealpha=0.7)
     fig.axes[-1].set_xlabel("x [m]  (x: collision or rollover; colours behind: semantic class)")
-    fig.suptitle(f"{scene}: paths of every method and vehicle (suite {suite['name']})")
+    fig.suptitle(f"{terrain.name}: paths of every method and vehicle (suite {suite['name']})")
     fig.tight_layout()
     _save(fig, path)
     return path
@@ -403,7 +405,7 @@ def write_report(
         ValueError: ``out`` is not a scate-bench results folder.
     """
     from scate_gym.bench.runner import MANIFEST, ResultsStore
-    from scate_gym.bench.suite import parse_suite
+    from scate_gym.bench.suite import parse_suite, scene_id
 
     out = Path(out)
     manifest_path = out / MANIFEST
@@ -437,9 +439,10 @@ def write_report(
     written.append(out / "summary.json")
     if plots and rows:
         for scene in suite_dict["scenes"]:
-            scene_rows = [r for r in rows if r["scene"] == scene and r["outcome"] != "error"]
+            sid = scene_id(scene)
+            scene_rows = [r for r in rows if r["scene"] == sid and r["outcome"] != "error"]
             if scene_rows:
-                p = paths_png(out / f"paths_{scene}.png", scene, scene_rows, out, suite_dict)
+                p = paths_png(out / f"paths_{sid}.png", scene, scene_rows, out, suite_dict)
                 if p:
                     written.append(p)
         p = rates_png(out / "rates.png", rows, suite_dict)

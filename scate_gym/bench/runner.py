@@ -119,6 +119,10 @@ def _format(value: Any) -> str:
     return str(value)
 
 
+def _job_row(job: Job) -> dict[str, Any]:
+    return {"key": job.key, **asdict(job), "scene": job.scene_id}
+
+
 def run_job(payload: dict[str, Any]) -> dict[str, str]:
     """Run one episode; the row of ``results.csv`` (every value a string).
 
@@ -136,7 +140,7 @@ def run_job(payload: dict[str, Any]) -> dict[str, str]:
 
     job = Job(**payload["job"])
     threads = int(payload.get("threads", 1))
-    row: dict[str, Any] = {"key": job.key, **asdict(job)}
+    row: dict[str, Any] = _job_row(job)
     t0 = time.perf_counter()
     env = None
     torch_threads = sys.modules["torch"].get_num_threads() if "torch" in sys.modules else None
@@ -166,7 +170,7 @@ def run_job(payload: dict[str, Any]) -> dict[str, str]:
         last = traceback.extract_tb(exc.__traceback__)[-1:]
         where = f" at {Path(last[0].filename).name}:{last[0].lineno}" if last else ""
         message = f"{type(exc).__name__}: {exc}{where}".replace("\n", " ").replace("\r", " ")
-        row = {"key": job.key, **asdict(job), "outcome": "error", "success": False}
+        row = {**_job_row(job), "outcome": "error", "success": False}
         row["error"] = message[:1000]
     finally:
         if env is not None:

@@ -53,6 +53,8 @@ __all__ = [
     "MethodSpec",
     "Suite",
     "load_suite",
+    "parse_suite",
+    "scene_id",
     "suite_names",
 ]
 
@@ -166,15 +168,25 @@ class Job:
     seed: int
 
     @property
-    def key(self) -> str:
-        """Unique, stable id: ``vehicle/scene[@terrain]/method/seed``."""
-        scene = self.scene if self.terrain_seed is None else f"{self.scene}@{self.terrain_seed}"
-        return f"{self.vehicle}/{scene}/{self.method}/{self.seed}"
+    def scene_id(self) -> str:
+        """The scene's name: as given, or the file stem of a scene TOML path."""
+        return scene_id(self.scene)
 
     @property
     def scene_label(self) -> str:
         """``scenario_1``, or ``random@1000003`` for a random terrain."""
-        return self.scene if self.terrain_seed is None else f"{self.scene}@{self.terrain_seed}"
+        sid = self.scene_id
+        return sid if self.terrain_seed is None else f"{sid}@{self.terrain_seed}"
+
+    @property
+    def key(self) -> str:
+        """Unique, stable id: ``vehicle/scene[@terrain]/method/seed``."""
+        return f"{self.vehicle}/{self.scene_label}/{self.method}/{self.seed}"
+
+
+def scene_id(scene: str) -> str:
+    """``scenario_1`` for ``scenario_1``; ``small`` for ``path/to/small.toml``."""
+    return Path(scene).stem if scene.endswith(".toml") else scene
 
 
 @dataclass(frozen=True)
@@ -211,6 +223,9 @@ class Suite:
             for m in self.methods
             for seed in self.seeds
         ]
+
+    def _scene_ids(self) -> tuple[str, ...]:
+        return tuple(scene_id(s) for s in self.scenes)
 
     def env_kwargs(self, job: Job) -> dict[str, Any]:
         """``gym.make("ScaTE-OffRoad-v0", **kwargs)`` for ``job``."""
@@ -264,7 +279,11 @@ class Suite:
         """
         for what, asked, have in (
             ("vehicle", vehicles, self.vehicles),
-            ("scene", scenes, (*self.scenes, *((RANDOM_SCENE,) if self.random_scenes else ()))),
+            (
+                "scene",
+                scenes,
+                (*self._scene_ids(), *((RANDOM_SCENE,) if self.random_scenes else ())),
+            ),
             ("method", methods, tuple(self.methods)),
         ):
             for name in asked or ():
@@ -279,7 +298,7 @@ class Suite:
             j
             for j in self.jobs()
             if (not vehicles or j.vehicle in vehicles)
-            and (not scenes or j.scene in scenes)
+            and (not scenes or j.scene_id in scenes)
             and (not methods or j.method in methods)
             and j.seed in keep_seeds
         ]
@@ -361,6 +380,9 @@ def parse_suite(raw: Mapping[str, Any], where: str = "suite") -> Suite:
     scenes = tuple(raw.get("scenes", ()))
     if scenes:
         scenes = _str_list(list(scenes), "scenes", where)
+    ids = [scene_id(s) for s in scenes]
+    if len(set(ids)) != len(ids):
+        raise ValueError(f"{where}: two scenes share a name: {list(scenes)}")
     for s in scenes:
         if s == RANDOM_SCENE:
             raise ValueError(

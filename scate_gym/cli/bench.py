@@ -17,6 +17,7 @@ and its wall time, and records both in ``DIR/suite.json``.
 from __future__ import annotations
 
 import argparse
+import os
 import shlex
 import sys
 import time
@@ -45,7 +46,12 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--methods", help="comma-separated subset of the suite's methods")
     ap.add_argument("--seeds", type=int, metavar="K", help="run only the first K seeds")
     ap.add_argument("--executor", choices=EXECUTORS, default="local")
-    ap.add_argument("--workers", type=int, default=1, help="parallel episodes (default 1)")
+    ap.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help=f"parallel episodes (default: the number of CPUs, here {os.cpu_count() or 1})",
+    )
     ap.add_argument("--address", help="Ray cluster address (--executor ray; default: local)")
     ap.add_argument(
         "--threads", type=int, default=1, help="torch/numba threads per episode (default 1)"
@@ -93,13 +99,14 @@ def main(argv: list[str] | None = None) -> int:
             methods=_list(args.methods),
             seeds=args.seeds,
         )
+        workers = args.workers or os.cpu_count() or 1
         t0 = time.perf_counter()
         report = run_suite(
             suite,
             args.out,
             jobs=jobs,
             executor=args.executor,
-            workers=args.workers,
+            workers=workers,
             address=args.address,
             threads=args.threads,
             retry_errors=args.retry_errors,
@@ -121,7 +128,7 @@ def main(argv: list[str] | None = None) -> int:
         f"suite {suite.name}: {report.episodes_run} episode(s) run, "
         f"{report.episodes_skipped} already done, {report.errors} error(s); "
         f"episodes {report.wall_s:.1f} s, total with report {total_s:.1f} s "
-        f"({args.executor}, {args.workers} worker(s))"
+        f"({args.executor}, {workers} worker(s))"
     )
     for path in written:
         print(f"wrote {path}")

@@ -1,0 +1,105 @@
+"""Suite files: parsing, strict errors, jobs and selections."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from scate_gym.bench.suite import METHODS, Job, load_suite, parse_suite
+
+BASE = {
+    "name": "t",
+    "vehicles": ["suv"],
+    "scenes": ["scenario_1"],
+    "methods": ["pure_pursuit"],
+    "seeds": 2,
+}
+
+
+def test_shipped_suites_parse() -> None:
+    paper = load_suite("paper")
+    assert len(paper.jobs()) == 3 * (4 + 20) * 11 * 5
+    assert set(paper.methods) <= set(METHODS)
+    keys = [j.key for j in paper.jobs()]
+    assert len(set(keys)) == len(keys)
+    random_jobs = [j for j in paper.jobs() if j.scene == "random"]
+    assert {j.terrain_seed for j in random_jobs} == set(range(1_000_000, 1_000_020))
+    assert paper.env_kwargs(random_jobs[0])["split"] == "test"
+    assert paper.env_kwargs(random_jobs[0])["lidar"]["range_noise_std_m"] == pytest.approx(0.01)
+    quick = load_suite("quick")
+    assert 0 < len(quick.jobs()) < len(paper.jobs())
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"colour": "red"}, "unknown key"),
+        ({"methods": ["teleport"]}, "unknown method 'teleport'"),
+        ({"vehicles": ["tank"]}, "vehicle 'tank'"),
+        ({"scenes": ["scenario_9"]}, "scene 'scenario_9'"),
+        ({"scenes": ["random"]}, "random_scenes"),
+        ({"seeds": 0}, "seeds must be"),
+        ({"seeds": [1, 1]}, "seeds must be"),
+        ({"env": {"vehicle": "suv"}}, "must not set 'vehicle'"),
+        ({"env": {"lidarr": "hdl32"}}, "unknown key 'lidarr'"),
+        ({"sensor": {"range_noise": 0.1}}, "unknown key 'range_noise'"),
+        ({"agents": {"mine": {"agent": "a:B"}}}, "not listed in 'methods'"),
+        ({"methods": ["mine"], "agents": {"mine": {"agnet": "a:B"}}}, "unknown key"),
+        ({"methods": ["pure_pursuit", "pure_pursuit"]}, "twice"),
+    ],
+)
+def test_bad_suites_name_the_problem(change: dict, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        parse_suite({**BASE, **change})
+
+
+def test_unknown_suite_lists_the_known_ones() -> None:
+    with pytest.raises(ValueError, match=r"known suites are .*paper"):
+        load_suite("papr")
+
+
+def test_custom_method_and_override() -> None:
+    suite = parse_suite(
+        {
+            **BASE,
+            "methods": ["scate", "mine"],
+            "agents": {
+                "scate": {"kwargs": {"smppi": {"num_samples": 64}}},
+                "mine": {"agent": "my_pkg:Agent", "kwargs": {"k": 1}},
+            },
+        }
+    )
+    assert suite.methods["scate"].agent == METHODS["scate"].agent
+    assert suite.methods["scate"].kwargs == {"policy": "scate", "smppi": {"num_samples": 64}}
+    assert suite.methods["mine"].kwargs == {"k": 1}
+
+
+def test_select_and_digest(tmp_path: Path) -> None:
+    suite = parse_suite({**BASE, "vehicles": ["suv", "compact_car"], "seeds": 3})
+    assert len(suite.jobs()) == 6
+    picked = suite.select(vehicles=["suv"], seeds=2)
+    assert [j.key for j in picked] == [
+        "suv/scenario_1/pure_pursuit/0",
+        "suv/scenario_1/pure_pursuit/1",
+    ]
+    with pytest.raises(ValueError, match="no method 'oracle'"):
+        suite.select(methods=["oracle"])
+    with pytest.raises(ValueError, match=r"--seeds must be in 1\.\.3"):
+        suite.select(seeds=4)
+    other = parse_suite({**BASE, "vehicles": ["suv", "compact_car"], "seeds": 2})
+    assert other.digest() != suite.digest()
+    same = parse_suite({**BASE, "vehicles": ["suv", "compact_car"], "seeds": 3, "description": "x"})
+    assert same.digest() == suite.digest()
+
+
+def test_scene_file_paths_get_their_stem_as_name(tmp_path: Path) -> None:
+    from tests.scate_gym.bench.helpers import SMALL_SCENE
+
+    scene = tmp_path / "small.toml"
+    scene.write_text(SMALL_SCENE)
+    suite = parse_suite({**BASE, "scenes": [str(scene)]})
+    job = suite.jobs()[0]
+    assert job == Job("suv", str(scene), None, "pure_pursuit", 0)
+    assert job.key == "suv/small/pure_pursuit/0"
+    assert suite.env_kwargs(job)["scene"] == str(scene)
