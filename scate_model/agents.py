@@ -171,6 +171,7 @@ class _MapAgent:
                 )
             self.costmap.recentre(xy)
             self._perceive(obs, info, xy)
+            self.cost.plan_goal()
         self._steps += 1
         action = self.controller.command(state).numpy().astype(np.float32)
         if not np.isfinite(action).all():

@@ -164,6 +164,11 @@ class TrainConfig:
     nnpu_gamma: float = 1.0
     checkpoint_every: int = 50
     seed: int = 0
+    ema_decay: float = 0.0
+    """Exponential moving average of the weights (Polyak averaging), updated after every
+    step with this decay; the checkpoint holds the average. 0 (default): the last weights.
+    Clustering objectives drift from step to step (measured: the two-view ScaTE went from
+    AUROC 0.98 to 0.47 between steps 250 and 300), and the average smooths that drift."""
     model: ModelConfig = field(default_factory=ModelConfig)
 
     def __post_init__(self) -> None:
@@ -181,6 +186,8 @@ class TrainConfig:
             raise ValueError(f"nu must be in (0, 1], got {self.nu}")
         if not 0 < self.class_prior < 1:
             raise ValueError(f"class_prior must be in (0, 1), got {self.class_prior}")
+        if not 0.0 <= self.ema_decay < 1.0:
+            raise ValueError(f"ema_decay must be in [0, 1), got {self.ema_decay}")
         lo, hi = self.scale_range
         if not 0 < lo <= hi:
             raise ValueError(f"scale_range must be 0 < low <= high, got {self.scale_range}")

@@ -408,6 +408,10 @@ class CostMap:
         flat = torch.where(inside, row * n + col, torch.zeros((), dtype=col.dtype))
         return flat.to(torch.int64), inside
 
+    def flat_index(self, xy: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Flat cell index (row * n + col) and inside-the-window mask of world ``xy (..., 2)``."""
+        return self._flat_index(torch.as_tensor(xy, dtype=self.dtype))
+
     def lookup(self, xy: torch.Tensor) -> MapLookup:
         """Query layers at world ``xy (..., 2)`` [m] (any leading shape ``S``; non-finite
         positions count as outside)."""

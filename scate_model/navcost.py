@@ -34,7 +34,8 @@ rollout's own speed and heading, over the map's cached cell features (rows wheel
 ``(W, K, T)`` flattened, so a predictor with one head per wheel sees contiguous blocks).
 
 **Goal terms**: ``goal_weight`` per metre of distance to the goal beyond ``goal_radius_m``, per
-step; ``terminal_weight`` per metre at the last step; ``speed_weight * max(0, v - max_speed)^2``
+step (the shortest path over the map round impassable cells by default, ``goal_mode``);
+``terminal_weight`` per metre at the last step; ``speed_weight * max(0, v - max_speed)^2``
 and ``reverse_weight * max(0, -v)`` per step.
 
 Policies (:data:`POLICIES`): ``scate`` (a1 = a2 = 0.5, roll/pitch), ``no_classification``
@@ -54,6 +55,7 @@ import torch
 from scate_gym.config import from_dict
 from scate_gym.vehicle import VehicleSpec
 from scate_model.costmap import CostMap, MapLookup, TraversabilityPredictor
+from scate_model.costtogo import CostToGo
 from scate_model.dynamics import VehicleDynamics
 
 __all__ = [
@@ -64,6 +66,11 @@ __all__ = [
     "Policy",
     "TerrainStability",
 ]
+
+
+_GOAL_MOVED_M = 0.05
+"""A goal that moved less than this is the same goal (it is re-derived from the pose and the
+ego-frame observation every step) [m]."""
 
 
 @dataclass(frozen=True)
@@ -125,6 +132,19 @@ class NavCostConfig:
     """Per (m/s)^2 above ``max_speed_mps``, per step."""
     reverse_weight: float = 5.0
     """Per m/s of reverse speed, per step."""
+    goal_mode: Literal["cost_to_go", "euclidean"] = "cost_to_go"
+    """Distance the goal terms charge: the shortest path over the cost map round impassable
+    cells (:mod:`scate_model.costtogo`, recomputed after each map update), or the straight
+    line. Impassable means Uncertainty would charge the cell, so with ``alpha1 = 0``
+    (``no_classification``) both are the same geometric distance."""
+    ctg_inflate_m: float | None = None
+    """Cells this close to an impassable one cost ``ctg_inflate_weight`` per metre in the
+    cost-to-go [m]; default half the vehicle's track plus half a wheel width."""
+    ctg_inflate_weight: float = 2.0
+    ctg_unknown_weight: float = 1.0
+    """Per-metre weight of unseen cells in the cost-to-go (1: optimistic)."""
+    ctg_unreachable_m: float = 50.0
+    """Added to the straight-line distance where the cost-to-go has no path [m]."""
 
     def __post_init__(self) -> None:
         for key in (
@@ -137,6 +157,7 @@ class NavCostConfig:
             "goal_radius_m",
             "speed_weight",
             "reverse_weight",
+            "ctg_unreachable_m",
         ):
             value = getattr(self, key)
             if not (math.isfinite(value) and value >= 0):
@@ -145,6 +166,18 @@ class NavCostConfig:
             value = getattr(self, key)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{key} must be > 0, got {value!r}")
+        if self.goal_mode not in ("cost_to_go", "euclidean"):
+            raise ValueError(
+                f"goal_mode must be 'cost_to_go' or 'euclidean', got {self.goal_mode!r}"
+            )
+        if self.ctg_inflate_m is not None and not (
+            math.isfinite(self.ctg_inflate_m) and self.ctg_inflate_m >= 0
+        ):
+            raise ValueError(f"ctg_inflate_m must be >= 0, got {self.ctg_inflate_m!r}")
+        for key in ("ctg_inflate_weight", "ctg_unknown_weight"):
+            value = getattr(self, key)
+            if not (math.isfinite(value) and value >= 1):
+                raise ValueError(f"{key} must be >= 1, got {value!r}")
 
 
 class Stability(Protocol):
@@ -362,13 +395,69 @@ class NavigationCost:
         self.goal_xy: torch.Tensor | None = None
         self.terms: dict[str, torch.Tensor] = {}
         """Per term, ``(K,)`` summed over the horizon, of the last call."""
+        cfg = self.config
+        inflate = cfg.ctg_inflate_m
+        if inflate is None:
+            inflate = 0.5 * dynamics.spec.track_m + 0.5 * dynamics.spec.wheel_width_m
+        self.cost_to_go = CostToGo(
+            costmap.n,
+            costmap.cell_size_m,
+            inflate_m=inflate,
+            inflate_weight=cfg.ctg_inflate_weight,
+            unknown_weight=cfg.ctg_unknown_weight,
+        )
+        self._ctg: torch.Tensor | None = None
+        """``(n * n + 1,)`` cost-to-go of the map's cells [m] (inf: no path; last entry -1,
+        the outside-the-window sentinel), or ``None`` before :meth:`plan_goal`."""
+        self._ctg_origin: np.ndarray | None = None
 
     def set_goal(self, goal_xy: tuple[float, float] | np.ndarray | torch.Tensor) -> None:
         """World goal (x, y) [m]."""
         goal = torch.as_tensor(np.asarray(goal_xy, dtype=np.float64), dtype=self.dynamics.dtype)
         if goal.shape != (2,) or not bool(torch.isfinite(goal).all()):
             raise ValueError(f"goal must be a finite (x, y), got {goal.tolist()}")
+        if self.goal_xy is not None:
+            if float(torch.linalg.vector_norm(goal - self.goal_xy)) <= _GOAL_MOVED_M:
+                return  # the same goal, recomputed from the pose: keep the cost-to-go
+            self._ctg = None  # another goal: the old cost-to-go no longer applies
         self.goal_xy = goal
+
+    def plan_goal(self) -> None:
+        """Recompute the cost-to-go over the cost map's current layers (call after every map
+        update; a no-op with ``goal_mode = "euclidean"`` or before :meth:`set_goal`)."""
+        if self.config.goal_mode != "cost_to_go" or self.goal_xy is None:
+            self._ctg = None
+            return
+        cm = self.costmap
+        known = cm.known.numpy()
+        if self.policy.alpha1 > 0:
+            blocked = known & (cm.q_score.numpy() < cm.config.traversable_threshold)
+        else:
+            blocked = np.zeros_like(known)
+        dist = self.cost_to_go.compute(
+            blocked, known, cm.origin_m, self.goal_xy.numpy(), self.config.goal_radius_m
+        )
+        flat = np.concatenate([dist.ravel(), [-1.0]])
+        self._ctg = torch.as_tensor(flat, dtype=self.dynamics.dtype)
+        self._ctg_origin = np.array(cm.origin_m, dtype=np.float64)
+
+    def goal_distance(self, xy: torch.Tensor) -> torch.Tensor:
+        """Distance to the goal region of world positions ``xy (..., 2)`` [m]: the cost-to-go
+        inside the map window (straight line + ``ctg_unreachable_m`` where it has no path),
+        the straight line outside it or without a cost-to-go."""
+        assert self.goal_xy is not None
+        cfg = self.config
+        euclid = (
+            torch.linalg.vector_norm(xy - self.goal_xy, dim=-1) - cfg.goal_radius_m
+        ).clamp_min(0.0)
+        ctg = self._ctg
+        if ctg is None or not np.array_equal(self._ctg_origin, self.costmap.origin_m):
+            return euclid
+        index, inside = self.costmap.flat_index(xy)
+        rows = torch.where(inside, index, torch.full_like(index, ctg.numel() - 1))
+        d = ctg.index_select(0, rows.reshape(-1)).reshape(index.shape)
+        d = torch.where(torch.isfinite(d), d, euclid + cfg.ctg_unreachable_m)
+        return torch.where(d < 0, euclid, d)
 
     def uncertainty(self, wheels: MapLookup, body: MapLookup | None) -> torch.Tensor:
         """``(K, T)`` Uncertainty before ``alpha1``."""
@@ -400,8 +489,7 @@ class NavigationCost:
         goal = zeros
         terminal = torch.zeros(states.shape[0], dtype=dtype)
         if self.goal_xy is not None:
-            dist = torch.linalg.vector_norm(states[..., :2] - self.goal_xy, dim=-1)
-            dist = (dist - cfg.goal_radius_m).clamp_min(0.0)
+            dist = self.goal_distance(states[..., :2])
             goal = cfg.goal_weight * dist
             terminal = cfg.terminal_weight * dist[:, -1]
         v = states[..., 3]

@@ -374,6 +374,16 @@ def plot_losses(history: list[list[float]], path: Path, title: str) -> None:
     atomic_write_bytes(path, buf.getvalue())
 
 
+@torch.no_grad()
+def _ema_update(ema: dict[str, torch.Tensor], net: torch.nn.Module, decay: float) -> None:
+    """``ema = decay * ema + (1 - decay) * weights`` for floating tensors; others copied."""
+    for key, value in net.state_dict().items():
+        if value.is_floating_point():
+            ema[key].mul_(decay).add_(value.detach(), alpha=1.0 - decay)
+        else:
+            ema[key].copy_(value)
+
+
 def train(
     config: TrainConfig,
     data: TrainingData,
@@ -426,6 +436,11 @@ def train(
         if clusters is not None:
             clusters.load(last.train_state["clusters"])
         start = int(last.meta["step"])
+    ema: dict[str, torch.Tensor] | None = None
+    if config.ema_decay > 0:
+        saved = None if start == 0 else last.train_state.get("ema")  # type: ignore[union-attr]
+        source = saved if saved is not None else net.state_dict()
+        ema = {k: v.detach().clone().to(device) for k, v in source.items()}
     net.to(device)
     net.train()
     dropout_gen = generator if device == "cpu" else None
@@ -445,6 +460,8 @@ def train(
             }
             if clusters is not None:
                 state["clusters"] = clusters.state()
+            if ema is not None:
+                state["ema"] = {k: v.detach().cpu().clone() for k, v in ema.items()}
         model_state = {k: v.detach().cpu().clone() for k, v in net.state_dict().items()}
         return Checkpoint(config, _meta(data, step), model_state, state)
 
@@ -471,6 +488,8 @@ def train(
             optimiser.zero_grad(set_to_none=True)
             losses["total"].backward()
             optimiser.step()
+            if ema is not None:
+                _ema_update(ema, net, config.ema_decay)
             row = [float(step)] + [
                 float(losses[k].detach()) for k in ("total", "reg", "cls", "svdd", "ce")
             ]
@@ -484,6 +503,8 @@ def train(
     finally:
         bar.close()
     net.set_generator(None)
+    if ema is not None:
+        net.load_state_dict(ema)  # the averaged weights are the model
     if config.method in ("scate", "svdd") and config.model.radius_quantile > 0:
         calibrate_radius(net, config, data, rng, device)
     final = snapshot(config.steps, with_state=False)

@@ -98,9 +98,12 @@ def test_training_is_reproducible_and_checkpoint_round_trips(
     assert all(a.model[k].dtype == loaded.model[k].dtype for k in a.model)
 
 
-def test_interrupted_training_resumes_to_the_same_weights(synthetic_dataset: Path, tmp_path: Path):
+@pytest.mark.parametrize("ema_decay", [0.0, 0.9])
+def test_interrupted_training_resumes_to_the_same_weights(
+    synthetic_dataset: Path, tmp_path: Path, ema_decay: float
+):
     data = TrainingData(synthetic_dataset)
-    config = tiny_config(steps=8, checkpoint_every=4)
+    config = tiny_config(steps=8, checkpoint_every=4).replace(ema_decay=ema_decay)
     full = train(
         config,
         data,
@@ -129,6 +132,14 @@ def test_interrupted_training_resumes_to_the_same_weights(synthetic_dataset: Pat
         progress=False,
     )
     assert all(torch.equal(full.model[k], resumed.model[k]) for k in full.model)
+    if ema_decay:  # the checkpoint holds the average, not the last weights
+        plain = train(
+            config.replace(ema_decay=0.0),
+            data,
+            generator=torch.Generator().manual_seed(5),
+            progress=False,
+        )
+        assert any(not torch.equal(plain.model[k], full.model[k]) for k in full.model)
     rows = (tmp_path / "b" / "losses.csv").read_text().splitlines()
     assert len(rows) == 1 + 8
     assert (tmp_path / "a" / "losses.png").stat().st_size > 1000
