@@ -28,7 +28,7 @@ import numpy as np
 from scate_gym.collect.dataset import atomic_write_bytes
 from scate_gym.semantics import SemanticClass
 
-__all__ = ["CellStats", "cell_stats", "wilson_interval", "write_report"]
+__all__ = ["CellStats", "cell_stats", "paper_findings", "wilson_interval", "write_report"]
 
 OUTCOMES = ("success", "rollover", "collision", "stuck", "timeout", "out_of_bounds", "error")
 
@@ -214,6 +214,18 @@ def summary_markdown(
                     f"{_fmt(s.means['path_ratio'])} |"
                 )
         lines.append("")
+    findings = paper_findings(rows)
+    if findings:
+        lines += [
+            "## The paper's findings, measured",
+            "",
+            "Each is the paper's claim (Sec. IV-C), the numbers from the rows above and a fixed "
+            "rule; impacts are mean peak vertical wheel force / static load, counts are over "
+            "the episodes of a cell.",
+            "",
+            *findings,
+            "",
+        ]
     errors = [r for r in rows if r["outcome"] == "error"]
     if errors:
         lines += ["## Errors", ""]
@@ -223,6 +235,110 @@ def summary_markdown(
             lines.append(f"- … and {len(errors) - 20} more (see `results.csv`)")
         lines.append("")
     return "\n".join(lines)
+
+
+def _cell(rows: list[dict[str, str]], vehicle: str, scene: str, method: str) -> CellStats | None:
+    got = [
+        r for r in rows if r["vehicle"] == vehicle and r["scene"] == scene and r["method"] == method
+    ]
+    return CellStats(got) if got else None
+
+
+def _counts(s: CellStats | None, outcome: str) -> str:
+    return "–" if s is None else f"{s.counts[outcome]}/{s.n}"
+
+
+def paper_findings(rows: list[dict[str, str]]) -> list[str]:
+    """Markdown lines checking the paper's qualitative findings (Sec. IV-C) against ``rows``.
+
+    Each finding is stated, measured and marked *reproduced* or *not reproduced* by a fixed
+    rule given in the text; a finding whose cells are missing is skipped. Impacts are the mean
+    over episodes of the peak vertical wheel force / static load (``peak_wheel_force_rel``).
+    """
+    out: list[str] = []
+    car = "compact_car"
+    scenes = ("scenario_1", "scenario_2", "scenario_3", "scenario_4")
+
+    # 1. no classification: collisions with bushes and shrubs (every start, and scenario 2)
+    pairs = [
+        (sc, _cell(rows, car, sc, "no_classification"), _cell(rows, car, sc, "scate"))
+        for sc in scenes
+    ]
+    pairs = [(sc, a, b) for sc, a, b in pairs if a is not None and b is not None]
+    if pairs:
+        nc = sum(a.counts["collision"] for _, a, _ in pairs)
+        sc_ = sum(b.counts["collision"] for _, _, b in pairs)
+        n_a = sum(a.n for _, a, _ in pairs)
+        n_b = sum(b.n for _, _, b in pairs)
+        ok = nc > sc_
+        detail = ", ".join(
+            f"{sc}: {_counts(a, 'collision')} vs {_counts(b, 'collision')}" for sc, a, b in pairs
+        )
+        out.append(
+            f"1. *Without classification the compact car collides with the bushes or shrubs "
+            f"(at the start and in scenario 2) where ScaTE does not.* Collisions "
+            f"`no_classification` vs `scate`: {nc}/{n_a} vs {sc_}/{n_b} ({detail}). Rule: more "
+            f"collisions without classification. **{'Reproduced' if ok else 'Not reproduced'}.**"
+        )
+    # 2. no regression: rollover or much larger impacts on scenarios 1 and 3
+    parts, verdicts = [], []
+    for sc in ("scenario_1", "scenario_3"):
+        a, b = _cell(rows, car, sc, "no_regression"), _cell(rows, car, sc, "scate")
+        if a is None or b is None:
+            continue
+        pa, pb = a.means["peak_wheel_force_rel"], b.means["peak_wheel_force_rel"]
+        bigger = pa is not None and pb is not None and pa > 1.1 * pb
+        verdicts.append(a.counts["rollover"] > b.counts["rollover"] or bigger)
+        parts.append(
+            f"{sc}: rollovers {_counts(a, 'rollover')} vs {_counts(b, 'rollover')}, peak wheel "
+            f"force {_fmt(pa)} vs {_fmt(pb)}"
+        )
+    if parts:
+        ok = all(verdicts)
+        out.append(
+            "2. *Without regression the compact car rolls over or takes much larger impacts on "
+            f"scenarios 1 and 3.* `no_regression` vs `scate`: {'; '.join(parts)}. Rule: more "
+            "rollovers or a mean peak force over 1.1 x ScaTE's, on both scenarios. "
+            f"**{'Reproduced' if ok else 'Not reproduced'}.**"
+        )
+    # 3. wheel impact: lower impacts than scate on scenario 4, at a lower speed
+    parts, verdicts = [], []
+    for v in dict.fromkeys(r["vehicle"] for r in rows):
+        a, b = _cell(rows, v, "scenario_4", "wheel_impact"), _cell(rows, v, "scenario_4", "scate")
+        if a is None or b is None:
+            continue
+        pa, pb = a.means["peak_wheel_force_rel"], b.means["peak_wheel_force_rel"]
+        va, vb = a.means["mean_speed_mps"], b.means["mean_speed_mps"]
+        if None in (pa, pb, va, vb):
+            continue
+        verdicts.append(pa < pb and va < vb)
+        parts.append(
+            f"{v}: peak force {_fmt(pa)} vs {_fmt(pb)}, speed {_fmt(va)} vs {_fmt(vb)} m/s"
+        )
+    if parts:
+        n_ok = sum(verdicts)
+        out.append(
+            "3. *`wheel_impact` takes lower wheel impacts than `scate` on scenario 4, at a lower "
+            f"speed.* `wheel_impact` vs `scate`: {'; '.join(parts)}. Rule: both lower. "
+            f"**Reproduced for {n_ok} of {len(verdicts)} vehicles.**"
+        )
+    # 4. the vehicles take different paths on scenario 1 (the 6x6 over the bumps)
+    fractions = {}
+    for v in dict.fromkeys(r["vehicle"] for r in rows):
+        s = _cell(rows, v, "scenario_1", "scate")
+        if s is not None and s.means["bump_fraction"] is not None:
+            fractions[v] = (s.means["bump_fraction"], s.means["path_ratio"])
+    if len(fractions) >= 2:
+        text = ", ".join(f"{v} {f:.3f} (path ratio {_fmt(r)})" for v, (f, r) in fractions.items())
+        big, small = fractions.get("offroad_6x6"), fractions.get(car)
+        ok = big is not None and small is not None and big[0] > small[0] + 0.02
+        out.append(
+            "4. *The vehicles take different paths on scenario 1: the 6x6 crosses the tough bumps "
+            "the compact car goes around.* Share of the `scate` path over BUMP cells: "
+            f"{text}. Rule: the 6x6's share exceeds the compact car's by more than 0.02. "
+            f"**{'Reproduced' if ok else 'Not reproduced'}.**"
+        )
+    return out
 
 
 def _save(fig: Any, path: Path, dpi: int = 110) -> None:

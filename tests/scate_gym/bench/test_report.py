@@ -1,0 +1,86 @@
+"""Report: Wilson intervals, cell statistics and the paper-finding checks."""
+
+from __future__ import annotations
+
+import pytest
+
+from scate_gym.bench.report import CellStats, paper_findings, summary_markdown, wilson_interval
+from scate_gym.bench.runner import RESULT_FIELDS
+
+
+def row(vehicle: str, scene: str, method: str, seed: int, outcome: str, **metrics) -> dict:
+    r = dict.fromkeys(RESULT_FIELDS, "")
+    r.update(vehicle=vehicle, scene=scene, method=method, seed=str(seed), outcome=outcome)
+    r["key"] = f"{vehicle}/{scene}/{method}/{seed}"
+    r["success"] = str(outcome == "success")
+    for k, v in {"path_length_m": 50.0, "time_s": 10.0, **metrics}.items():
+        r[k] = repr(float(v))
+    return r
+
+
+def test_wilson_interval_known_values() -> None:
+    assert wilson_interval(0, 5) == pytest.approx((0.0, 0.4345), abs=1e-3)
+    assert wilson_interval(5, 5) == pytest.approx((0.5655, 1.0), abs=1e-3)
+    lo, hi = wilson_interval(3, 10)
+    assert lo < 0.3 < hi and hi - lo == pytest.approx(0.5, abs=0.05)
+    assert wilson_interval(0, 0) == (0.0, 1.0)
+
+
+def test_cell_stats_counts_errors_as_failures() -> None:
+    rows = [
+        row("suv", "s", "m", 0, "success", time_to_goal_s=12.0, barn_score=0.4),
+        row("suv", "s", "m", 1, "collision"),
+        row("suv", "s", "m", 2, "error"),
+    ]
+    rows[2]["path_length_m"] = rows[2]["time_s"] = ""
+    s = CellStats(rows)
+    assert s.n == 3 and s.rate("success") == pytest.approx(1 / 3)
+    assert s.means["time_to_goal_s"] == pytest.approx(12.0)
+    assert s.means["barn_score"] == pytest.approx(0.4 / 3)
+    assert s.means["mean_speed_mps"] == pytest.approx(5.0)
+
+
+def test_paper_findings_follow_their_rules() -> None:
+    car = "compact_car"
+    rows = []
+    for seed in range(3):
+        rows += [
+            row(car, "scenario_2", "scate", seed, "success", peak_wheel_force_rel=1.5),
+            row(car, "scenario_2", "no_classification", seed, "collision"),
+            row(
+                car,
+                "scenario_1",
+                "scate",
+                seed,
+                "success",
+                peak_wheel_force_rel=1.5,
+                bump_fraction=0.0,
+                path_ratio=1.2,
+            ),
+            row(car, "scenario_1", "no_regression", seed, "success", peak_wheel_force_rel=1.55),
+            row(
+                "offroad_6x6",
+                "scenario_1",
+                "scate",
+                seed,
+                "success",
+                bump_fraction=0.2,
+                path_ratio=1.0,
+            ),
+        ]
+    text = "\n".join(paper_findings(rows))
+    assert "1. *Without classification" in text and "3/3 vs 0/3" in text
+    assert text.split("\n")[0].endswith("**Reproduced.**")
+    assert "2. *Without regression" in text and "**Not reproduced.**" in text
+    assert "4. *The vehicles" in text and text.rstrip().endswith("**Reproduced.**")
+    assert "3. *`wheel_impact`" not in text  # no scenario_4 cells: skipped
+    suite = {
+        "name": "t",
+        "vehicles": [car, "offroad_6x6"],
+        "scenes": ["scenario_1", "scenario_2"],
+        "random_scenes": 0,
+        "methods": {m: {} for m in ("scate", "no_classification", "no_regression")},
+        "seeds": [0, 1, 2],
+    }
+    md = summary_markdown(rows, suite)
+    assert "## compact_car" in md and "## The paper's findings, measured" in md
