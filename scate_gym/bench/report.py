@@ -63,19 +63,9 @@ class CellStats:
         self.counts = {o: sum(r["outcome"] == o for r in rows) for o in OUTCOMES}
         self.counts["other"] = self.n - sum(self.counts[o] for o in OUTCOMES)
         self.means: dict[str, float | None] = {}
-        keys = (
-            "time_to_goal_s",
-            "path_ratio",
-            "mean_abs_roll_deg",
-            "max_abs_roll_deg",
-            "mean_abs_pitch_deg",
-            "max_abs_pitch_deg",
-            "mean_wheel_force_rel",
-            "peak_wheel_force_rel",
-            "chassis_strikes",
-            "barn_score",
-            "bump_fraction",
-        )
+        from scate_gym.bench.runner import METRIC_FIELDS
+
+        keys = [k for k in METRIC_FIELDS if k not in ("outcome", "success", "steps", "time_s")]
         for key in keys:
             values = [v for r in rows if (v := _num(r, key)) is not None]
             self.means[key] = float(np.mean(values)) if values else None

@@ -8,16 +8,9 @@ from typing import Any
 import numpy as np
 
 from scate_gym.agents import PurePursuitAgent
+from tests.scate_gym.test_cli import SMALL_SCENE
 
-SMALL_SCENE = """
-size_m = [30.0, 12.0]
-start = [-10.0, 0.0, 0.0]
-goal = [6.0, 0.0]
-goal_radius_m = 2.0
-layout_seed = 0
-[base]
-amplitude_m = 0.02
-"""
+__all__ = ["SMALL_SCENE", "CrashingAgent", "SeededWobbleAgent"]
 
 
 class CrashingAgent(PurePursuitAgent):
