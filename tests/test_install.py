@@ -1,4 +1,5 @@
-"""A non-editable install works from outside the repository: the data folders ship in the wheel."""
+"""A non-editable install works from outside the repository: the data folders, the benchmark
+suites and the shipped checkpoints ship in the wheel (the README's first command needs them)."""
 
 from __future__ import annotations
 
@@ -23,6 +24,11 @@ env = gym.make("ScaTE-OffRoad-v0", scene="scenario_1", lidar="tiny")
 obs, info = env.reset(seed=0)
 obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
 env.close()
+from scate_gym.bench.suite import load_suite, suite_names
+assert {"paper", "quick"} <= set(suite_names()), suite_names()
+assert len(load_suite("quick").jobs()) == 24
+from scate_model.shipped import default_checkpoint
+assert default_checkpoint("suv").is_file(), default_checkpoint("suv")
 print("OK", scate_gym.__file__)
 """
 
