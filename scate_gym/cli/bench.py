@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import os
 import shlex
+import signal
 import sys
 import time
 
@@ -64,6 +65,10 @@ def _parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _raise_interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
 def _report_main(argv: list[str]) -> int:
     from scate_gym.bench.report import write_report
 
@@ -90,6 +95,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     from scate_gym.bench.report import write_report
 
+    # a kill (SIGTERM) unwinds like Ctrl-C: pending episodes are cancelled and the worker
+    # processes end with the pool instead of living on as orphans
+    signal.signal(signal.SIGTERM, _raise_interrupt)
     command = "scate-bench " + shlex.join(argv)
     try:
         suite = load_suite(args.suite)
