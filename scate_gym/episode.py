@@ -19,7 +19,13 @@ import gymnasium as gym
 from scate_gym.metrics import EpisodeLog, EpisodeMetrics, summarize
 from scate_gym.recording import EpisodeRecorder, RecorderConfig, agent_debug
 
-__all__ = ["OPTIONAL_AGENT_KWARGS", "load_agent", "run_episode", "run_episode_log"]
+__all__ = [
+    "OPTIONAL_AGENT_KWARGS",
+    "import_string",
+    "load_agent",
+    "run_episode",
+    "run_episode_log",
+]
 
 
 def load_agent(spec: str, vehicle: Any, **kwargs: Any) -> Any:
@@ -34,17 +40,26 @@ def load_agent(spec: str, vehicle: Any, **kwargs: Any) -> Any:
         ValueError: malformed string, module or class not found, or a keyword the agent does
             not accept.
     """
-    module_name, _, attr = spec.partition(":")
-    if not module_name or not attr:
-        raise ValueError(f"agent must be 'module:Class', got {spec!r}")
-    try:
-        cls = getattr(importlib.import_module(module_name), attr)
-    except (ImportError, AttributeError) as exc:
-        raise ValueError(f"cannot load agent {spec!r}: {exc}") from exc
+    cls = import_string(spec, "agent", "module:Class")
     factory = getattr(cls, "for_vehicle", None)
     call = factory if callable(factory) else cls
     kwargs = _accepted(call, kwargs, spec)
     return call(vehicle, **kwargs) if callable(factory) else call(**kwargs)
+
+
+def import_string(spec: str, what: str, form: str = "module:name") -> Any:
+    """The object named by ``"module:name"`` (``what`` and ``form`` word the errors).
+
+    Raises:
+        ValueError: a malformed string, or a module or name that does not import.
+    """
+    module_name, _, attr = spec.partition(":")
+    if not module_name or not attr:
+        raise ValueError(f"{what} must be '{form}', got {spec!r}")
+    try:
+        return getattr(importlib.import_module(module_name), attr)
+    except (ImportError, AttributeError) as exc:
+        raise ValueError(f"cannot load {what} {spec!r}: {exc}") from exc
 
 
 OPTIONAL_AGENT_KWARGS: frozenset[str] = frozenset({"seed"})
@@ -68,40 +83,16 @@ def _accepted(call: Any, kwargs: dict[str, Any], spec: str) -> dict[str, Any]:
     return out
 
 
-def run_episode(
-    env: gym.Env,
-    agent: Any,
-    seed: int,
-    *,
-    record: str | Path | None = None,
-    record_config: RecorderConfig | None = None,
-    max_steps: int | None = None,
-    options: dict[str, Any] | None = None,
-) -> EpisodeMetrics:
+def run_episode(env: gym.Env, agent: Any, seed: int, **kwargs: Any) -> EpisodeMetrics:
     """Run one episode of ``agent`` on ``env`` from ``reset(seed=seed)`` and score it.
 
-    Args:
-        record: also write the episode to this Rerun ``.rrd`` file (observations, ``info``,
-            actions, rewards and the agent's ``debug()`` output, see
-            :mod:`scate_gym.recording`).
-        record_config: a :class:`~scate_gym.recording.RecorderConfig` for ``record``.
-        max_steps: stop after this many control steps even if the env has not ended the
-            episode (its outcome then stays ``running``).
-        options: ``env.reset`` options (``{"terrain_seed": k}`` for a ``random`` scene).
+    Keywords are those of :func:`run_episode_log` (``record``, ``record_config``,
+    ``max_steps``, ``options``).
 
     Raises:
         gymnasium.error.DependencyNotInstalled: ``record`` is given and rerun-sdk is missing.
     """
-    log = run_episode_log(
-        env,
-        agent,
-        seed,
-        record=record,
-        record_config=record_config,
-        max_steps=max_steps,
-        options=options,
-    )
-    return summarize(log)
+    return summarize(run_episode_log(env, agent, seed, **kwargs))
 
 
 def run_episode_log(
@@ -114,7 +105,17 @@ def run_episode_log(
     max_steps: int | None = None,
     options: dict[str, Any] | None = None,
 ) -> EpisodeLog:
-    """:func:`run_episode`, returning the step-by-step :class:`EpisodeLog` instead of its score.
+    """Run one episode of ``agent`` on ``env`` from ``reset(seed=seed)``; its step-by-step
+    :class:`EpisodeLog` (:func:`run_episode` scores it).
+
+    Args:
+        record: also write the episode to this Rerun ``.rrd`` file (observations, ``info``,
+            actions, rewards and the agent's ``debug()`` output, see
+            :mod:`scate_gym.recording`).
+        record_config: a :class:`~scate_gym.recording.RecorderConfig` for ``record``.
+        max_steps: stop after this many control steps even if the env has not ended the
+            episode (its outcome then stays ``running``).
+        options: ``env.reset`` options (``{"terrain_seed": k}`` for a ``random`` scene).
 
     An agent with a ``terrain`` attribute (``scate_model.agents.OracleAgent``) is given the
     episode's true terrain (``env.unwrapped.terrain``) after every reset.

@@ -65,7 +65,8 @@ class CellStats:
         self.means: dict[str, float | None] = {}
         from scate_gym.bench.runner import METRIC_FIELDS
 
-        keys = [k for k in METRIC_FIELDS if k not in ("outcome", "success", "steps", "time_s")]
+        skip = ("outcome", "success", "steps", "time_s", "barn_score")  # barn: below
+        keys = [k for k in METRIC_FIELDS if k not in skip]
         for key in keys:
             values = [v for r in rows if (v := _num(r, key)) is not None]
             self.means[key] = float(np.mean(values)) if values else None
@@ -111,10 +112,6 @@ def _fmt(value: float | None, digits: int = 2) -> str:
 def _rate(stats: CellStats, outcome: str) -> str:
     lo, hi = stats.interval(outcome)
     return f"{stats.rate(outcome):.2f} [{lo:.2f}, {hi:.2f}]"
-
-
-def _scene_of(row: dict[str, str]) -> str:
-    return row["scene"]
 
 
 def summary_markdown(
@@ -170,7 +167,7 @@ def summary_markdown(
             )
         lines.append("")
     by_svm = cell_stats(rows, ("scene", "vehicle", "method"))
-    scenes = list(dict.fromkeys(_scene_of(r) for r in rows))
+    scenes = list(dict.fromkeys(r["scene"] for r in rows))
     from scate_gym.bench.suite import scene_id
 
     order = {s: i for i, s in enumerate([*map(scene_id, suite["scenes"]), "random"])}

@@ -203,7 +203,6 @@ class Suite:
     env: dict[str, Any]
     sensor: dict[str, Any]
     max_steps: int | None = None
-    source: str = ""
 
     def terrain_seeds(self) -> tuple[int, ...]:
         """The ``random`` terrains of the suite (test split, in order)."""
@@ -458,7 +457,6 @@ def parse_suite(raw: Mapping[str, Any], where: str = "suite") -> Suite:
         env=dict(env),
         sensor=dict(sensor),
         max_steps=max_steps,
-        source=where,
     )
     # one env config per vehicle, checked without building a world (a bad field fails here)
     from scate_gym.config import from_dict

@@ -14,7 +14,6 @@ By import string: ``load_agent("scate_model.rl.agent:RLAgent", vehicle)`` calls
 from __future__ import annotations
 
 import dataclasses
-import importlib
 import json
 from collections.abc import Mapping
 from pathlib import Path
@@ -23,6 +22,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from scate_gym.episode import import_string
 from scate_gym.observations import BevEncoder, ExtraChannels, layout_diff, make_bev_config
 from scate_gym.vehicle import VehicleSpec
 
@@ -116,13 +116,7 @@ def resolve_extra_channels(
     """
     if not spec:
         return None, ()
-    module_name, _, attr = spec.partition(":")
-    if not module_name or not attr:
-        raise ValueError(f"extra_channels must be 'module:factory', got {spec!r}")
-    try:
-        factory = getattr(importlib.import_module(module_name), attr)
-    except (ImportError, AttributeError) as exc:
-        raise ValueError(f"cannot load extra_channels {spec!r}: {exc}") from exc
+    factory = import_string(spec, "extra_channels", "module:factory")
     made = factory(make_bev_config(bev), vehicle)
     if not (isinstance(made, tuple) and len(made) == 2 and callable(made[0])):
         raise ValueError(f"extra_channels factory {spec!r} must return (hook, names), got {made!r}")
