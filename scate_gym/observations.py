@@ -35,6 +35,8 @@ Extra channels (e.g. ScaTE cost-map channels from a checkpoint) come from a hook
 the grid of :meth:`BevEncoder.cell_centers_m` (BEV frame; ``info`` carries the world pose
 ``position_m`` / ``rpy_rad`` to map it to the world). They are appended after the built-in
 channels, NaN/inf read as 0, values are clipped to ``[0, 1]`` and quantised to ``round(v * 255)``.
+A hook that keeps state across steps (a map) may have a ``reset()`` method:
+:meth:`BevEncoder.reset` calls it, and :class:`BevObservation` does so at every env reset.
 ``extra_channel_names`` declares them (their count fixes the observation shape; the names go into
 :meth:`BevEncoder.layout`, so a policy trained with other extra channels is refused on load).
 For training, ``scate_model.rl.train.TrainConfig.extra_channels`` names a factory of such a hook
@@ -257,6 +259,13 @@ class BevEncoder:
         )
 
     # ---------------------------------------------------------------- geometry
+    def reset(self) -> None:
+        """Start a new episode: calls the extra-channel hook's ``reset()`` if it has one (a
+        hook that keeps a map, e.g. the ScaTE cost channels, forgets it)."""
+        reset = getattr(self.extra_channels, "reset", None)
+        if callable(reset):
+            reset()
+
     def cell_of(self, x_m: np.ndarray, y_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(row, col) int64 arrays of the cells holding BEV-frame points ``(x_m, y_m)``; -1 in
         both where a point lies outside the grid."""
@@ -454,6 +463,7 @@ class BevObservation(gym.Wrapper):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         obs, info = self.env.reset(seed=seed, options=options)
+        self.encoder.reset()
         return self.encoder(obs, info), info
 
     def step(

@@ -18,15 +18,18 @@ the latest did not look):
 - ``seen`` ``(n, n)`` bool; ``count`` points in the cell;
 - ``height_mean_m``, ``height_min_m``, ``height_max_m``, ``height_std_m`` world z [m];
 - ``score`` normal score in [0, 1] (>= ``traversable_threshold`` traversable): mean (or min,
-  ``score_reduce``) of the points' scores;
+  ``score_reduce``) of the points' scores; with ``score_fusion = "mean"`` a running mean over
+  scans instead (``score_weight`` holds the points behind it);
 - ``features`` ``(n, n, d)`` mean of the points' features, the cache over which a controller
   evaluates the predictor's ``wheel_force`` head for any state.
 
 **Query layers** (what :meth:`CostMap.lookup` reads), rebuilt after every update: unseen cells
 within ``fill_radius_cells`` of seen ones take the masked mean height and features and the
 lowest score of their seen neighbours (a LiDAR's rings leave gaps a wheel would not notice);
-then every score is lowered to the lowest score within ``inflate_m`` (non-traversable cells grow
-by about the gap between a wheel and the body's side). ``known`` marks cells that are seen or
+with ``min_obstacle_cells = k > 1``, non-traversable cells outside any ``k x k``
+non-traversable block are raised to the threshold (lone false alarms); then every score is
+lowered to the lowest score within ``inflate_m`` (non-traversable cells grow by about the gap
+between a wheel and the body's side). ``known`` marks cells that are seen or
 filled. Queries outside the window or on unknown cells return ``known = False``, score 0,
 height 0 and zero features: never NaN. Non-finite predictor outputs count as score 0 with zero
 features (a defined, non-traversable cell), and are counted in ``num_nonfinite``.
@@ -41,6 +44,7 @@ from typing import Any, Literal, NamedTuple, Protocol, runtime_checkable
 import numpy as np
 import torch
 import torch.nn.functional as F
+from scipy import ndimage
 
 from scate_gym.config import from_dict
 
@@ -98,6 +102,19 @@ class CostMapConfig:
     """A score at or above this is traversable."""
     score_reduce: Literal["mean", "min"] = "mean"
     """How the points' scores in one cell combine."""
+    score_fusion: Literal["latest", "mean"] = "latest"
+    """How a cell's score combines over scans: ``latest`` replaces it with the newest scan's;
+    ``mean`` keeps a running mean over every point the cell has received, each scan weighted
+    by its point count and the past capped at ``fusion_max_points`` (so that a cell still
+    follows new evidence). Heights always come from the newest scan."""
+    fusion_max_points: int = 64
+    """Cap of the past's weight in ``mean`` fusion [points]."""
+    min_obstacle_cells: int = 1
+    """Non-traversable cells that do not belong to a ``k x k`` block of non-traversable cells
+    (a morphological opening, ``k = min_obstacle_cells``) are read as traversable (their score
+    raised to ``traversable_threshold``) in the query layers, before inflation: lone false
+    alarms of a learned classifier, smaller than any obstacle the vehicle must avoid at 0.25 m
+    cells (a 0.5 m trunk spans 2 x 2). 1: off."""
 
     def __post_init__(self) -> None:
         for key in ("size_m", "cell_size_m", "recentre_m"):
@@ -116,6 +133,12 @@ class CostMapConfig:
             )
         if self.score_reduce not in ("mean", "min"):
             raise ValueError(f"score_reduce must be 'mean' or 'min', got {self.score_reduce!r}")
+        if self.score_fusion not in ("latest", "mean"):
+            raise ValueError(f"score_fusion must be 'latest' or 'mean', got {self.score_fusion!r}")
+        if self.fusion_max_points < 1:
+            raise ValueError(f"fusion_max_points must be >= 1, got {self.fusion_max_points}")
+        if self.min_obstacle_cells < 1:
+            raise ValueError(f"min_obstacle_cells must be >= 1, got {self.min_obstacle_cells}")
 
     @property
     def cells(self) -> int:
@@ -179,6 +202,8 @@ class CostMap:
         self.height_max_m = torch.zeros(n, n, dtype=dt)
         self.height_std_m = torch.zeros(n, n, dtype=dt)
         self.score = torch.zeros(n, n, dtype=dt)
+        self.score_weight = torch.zeros(n, n, dtype=dt)
+        """(n, n) points behind each fused score (``score_fusion = "mean"``)."""
         self.features = torch.zeros(n, n, d, dtype=dt)
         self.num_nonfinite = 0
         self.refresh()
@@ -222,6 +247,7 @@ class CostMap:
             ("height_max_m", 0.0),
             ("height_std_m", 0.0),
             ("score", 0.0),
+            ("score_weight", 0.0),
             ("features", 0.0),
         ):
             setattr(self, name, _shifted(getattr(self, name), dy, dx, fill))
@@ -324,6 +350,10 @@ class CostMap:
         flat["height_min_m"][cells] = z_min
         flat["height_max_m"][cells] = z_max
         flat["height_std_m"][cells] = z_std
+        if self.config.score_fusion == "mean":
+            past = flat["score_weight"][cells].clamp_max(float(self.config.fusion_max_points))
+            s = (flat["score"][cells] * past + s * cnt) / (past + cnt)
+            flat["score_weight"][cells] = past + cnt
         flat["score"][cells] = s
         if self.feature_dim:
             f = torch.zeros(m, self.feature_dim, dtype=self.dtype).index_add_(0, inv, features)
@@ -350,6 +380,7 @@ class CostMap:
             "height_max_m": self.height_max_m.view(n2),
             "height_std_m": self.height_std_m.view(n2),
             "score": self.score.view(n2),
+            "score_weight": self.score_weight.view(n2),
             "features": self.features.view(n2, self.feature_dim),
         }
 
@@ -376,6 +407,13 @@ class CostMap:
                 f_fill = F.avg_pool2d(feats, k, stride=1, padding=r) / safe
                 feats = torch.where(filled[None, None], f_fill, feats)
             known = self.seen | filled
+        k = cfg.min_obstacle_cells
+        if k > 1:
+            thr = cfg.traversable_threshold
+            blocked = (score[0, 0] < thr).numpy()
+            kept = ndimage.binary_opening(blocked, structure=np.ones((k, k), dtype=bool))
+            lone = torch.from_numpy(blocked & ~kept)
+            score = torch.where(lone, score[0, 0].clamp_min(thr), score[0, 0])[None, None]
         ri = math.ceil(cfg.inflate_m / self.cell_size_m - 1e-9) if cfg.inflate_m > 0 else 0
         if ri > 0:
             score = -F.max_pool2d(-score, 2 * ri + 1, stride=1, padding=ri)

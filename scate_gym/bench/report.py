@@ -21,12 +21,15 @@ import math
 from collections import defaultdict
 from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from scate_gym.collect.dataset import atomic_write_bytes
 from scate_gym.semantics import SemanticClass
+
+if TYPE_CHECKING:
+    from scate_gym.bench.suite import Suite
 
 __all__ = ["CellStats", "cell_stats", "paper_findings", "wilson_interval", "write_report"]
 
@@ -129,11 +132,11 @@ def summary_markdown(
         lines += [suite["description"], ""]
     if command:
         lines += [f"Made by `{command}`" + (f" with scate-gym {version}." if version else "."), ""]
+    per_terrain = suite.get("random_seeds") or len(suite["seeds"])
     total = (
         len(suite["vehicles"])
-        * (len(suite["scenes"]) + suite["random_scenes"])
+        * (len(suite["scenes"]) * len(suite["seeds"]) + suite["random_scenes"] * per_terrain)
         * len(suite["methods"])
-        * len(suite["seeds"])
     )
     lines += [
         f"{len(rows)} of the suite's {total} episodes are in `results.csv`. Rates are over "
@@ -508,7 +511,7 @@ def write_report(
         ValueError: ``out`` is not a scate-bench results folder.
     """
     from scate_gym.bench.runner import MANIFEST, ResultsStore
-    from scate_gym.bench.suite import parse_suite, scene_id
+    from scate_gym.bench.suite import scene_id
 
     out = Path(out)
     manifest_path = out / MANIFEST
@@ -516,7 +519,7 @@ def write_report(
         raise ValueError(f"{out} is not a scate-bench results folder (no {MANIFEST})")
     manifest = json.loads(manifest_path.read_text())
     suite_dict = manifest["suite"]
-    suite = parse_suite(_toml_form(suite_dict), where=str(manifest_path))
+    suite = suite_from_manifest(manifest, where=str(manifest_path))
     store = ResultsStore(out, suite)
     rows = list(store.rows.values())
     written = []
@@ -554,6 +557,19 @@ def write_report(
     return written
 
 
+def suite_from_manifest(manifest: dict[str, Any], where: str = "suite.json") -> Suite:
+    """The :class:`~scate_gym.bench.suite.Suite` a results folder's ``suite.json`` records.
+
+    Raises:
+        ValueError: the manifest holds no valid suite.
+    """
+    from scate_gym.bench.suite import parse_suite
+
+    if not isinstance(manifest.get("suite"), dict):
+        raise ValueError(f"{where}: no suite recorded")
+    return parse_suite(_toml_form(manifest["suite"]), where=where)
+
+
 def _toml_form(suite: dict[str, Any]) -> dict[str, Any]:
     """The suite dict of a manifest back in the form of a suite file (for :func:`parse_suite`)."""
     from scate_gym.bench.suite import METHODS
@@ -577,6 +593,8 @@ def _toml_form(suite: dict[str, Any]) -> dict[str, Any]:
         raw["scenes"] = suite["scenes"]
     if suite.get("max_steps") is not None:
         raw["max_steps"] = suite["max_steps"]
+    if suite.get("random_seeds") is not None:
+        raw["random_seeds"] = suite["random_seeds"]
     if agents:
         raw["agents"] = agents
     return raw

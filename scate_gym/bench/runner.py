@@ -47,9 +47,11 @@ from scate_gym.collect.dataset import atomic_write_bytes
 __all__ = [
     "EXECUTORS",
     "RESULT_FIELDS",
+    "AdoptReport",
     "BenchError",
     "ResultsStore",
     "RunReport",
+    "adopt_rows",
     "execute",
     "path_file",
     "preflight",
@@ -425,6 +427,77 @@ def payload_for(suite: Suite, job: Job, out: Path | None, threads: int) -> dict[
         "threads": threads,
         "out": str(out) if out is not None else None,
     }
+
+
+@dataclass(frozen=True)
+class AdoptReport:
+    """What :func:`adopt_rows` did."""
+
+    adopted: int
+    """Rows copied (with their path files)."""
+    changed: int
+    """Rows of jobs the new suite runs differently (env, agent, kwargs or step limit): left."""
+    absent: int
+    """Rows of jobs that are not in the new suite: left."""
+    present: int
+    """Rows the destination already had: kept as they were."""
+
+
+def adopt_rows(src: str | Path, suite: Suite, out: str | Path) -> AdoptReport:
+    """Copy into ``out`` (the folder of ``suite``) the rows of another suite's folder ``src``
+    whose episodes ``suite`` runs exactly as ``src``'s suite did: the same job key and the
+    same env keywords, agent, agent kwargs and step limit. For a revised suite (a method or
+    terrains added, fewer seeds per terrain) this keeps what is still valid instead of
+    running it again. ``suite.json`` records the source folder, its digest and its runs.
+
+    Raises:
+        BenchError: ``src`` is not a results folder, or ``out`` holds another suite.
+    """
+    from scate_gym.bench.report import suite_from_manifest
+
+    src = Path(src)
+    manifest_path = src / MANIFEST
+    if not manifest_path.is_file() or not (src / RESULTS_CSV).is_file():
+        raise BenchError(f"{src} is not a scate-bench results folder (no {MANIFEST} or csv)")
+    try:
+        old_manifest = json.loads(manifest_path.read_text())
+        old_suite = suite_from_manifest(old_manifest, where=str(manifest_path))
+    except (json.JSONDecodeError, ValueError) as exc:
+        raise BenchError(f"{manifest_path}: {exc}") from exc
+    old = ResultsStore(src, old_suite)
+    store = ResultsStore(out, suite)
+    new_jobs = {j.key: j for j in suite.jobs()}
+    old_jobs = {j.key: j for j in old_suite.jobs()}
+    adopted = changed = absent = present = 0
+    for key, row in old.rows.items():
+        if key in store.rows:
+            present += 1
+            continue
+        job = new_jobs.get(key)
+        if job is None or key not in old_jobs:
+            absent += 1
+            continue
+        if payload_for(suite, job, None, 1) != payload_for(old_suite, old_jobs[key], None, 1):
+            changed += 1
+            continue
+        path = path_file(src, key)
+        if path.is_file():
+            atomic_write_bytes(path_file(store.out, key), path.read_bytes())
+        store.append(row)
+        adopted += 1
+    store.manifest["runs"].append(
+        {
+            "adopted_from": str(src),
+            "source_digest": old_manifest.get("digest"),
+            "source_package_version": old_manifest.get("package_version"),
+            "source_runs": old_manifest.get("runs", []),
+            "episodes_adopted": adopted,
+            "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            "package_version": __version__,
+        }
+    )
+    store.write_manifest()
+    return AdoptReport(adopted, changed, absent, present)
 
 
 def run_suite(

@@ -7,6 +7,7 @@ A suite file (``benchmarks/suites/<name>.toml``)::
     vehicles = ["compact_car", "offroad_6x6"]
     scenes = ["scenario_1"]          # fixed-layout scenes, by name or TOML path
     random_scenes = 0                # plus this many `random` terrains of the test split
+    random_seeds = 1                 # seeds per random terrain (default: all of `seeds`)
     methods = ["pure_pursuit", "oracle", "scate"]
     seeds = 2                        # episode seeds 0..seeds-1, or an explicit list
 
@@ -24,8 +25,10 @@ A suite file (``benchmarks/suites/<name>.toml``)::
 
 Each cell (vehicle, scene, method) runs once per episode seed; the seed is the env's
 ``reset(seed=)`` (start pose jitter, sensor noise) and the agent's ``seed`` keyword (its
-sampling). A ``random`` scene ``k`` is terrain ``test_seeds[0] + k`` of ``terrains/random.toml``
-(``split = "test"``), never one the RL baselines trained on.
+sampling); a random terrain runs the first ``random_seeds`` of them (all by default), so with
+``random_seeds = 1`` the ``random`` cell of a method is one episode on each of
+``random_scenes`` terrains. A ``random`` scene ``k`` is terrain ``test_seeds[0] + k`` of
+``terrains/random.toml`` (``split = "test"``), never one the RL baselines trained on.
 
 Methods are names in :data:`METHODS` (the built-in navigators, taken by import string so this
 module never imports torch) or tables of the suite's own ``[agents]``.
@@ -145,6 +148,7 @@ _SUITE_KEYS = (
     "vehicles",
     "scenes",
     "random_scenes",
+    "random_seeds",
     "methods",
     "seeds",
     "max_steps",
@@ -203,6 +207,14 @@ class Suite:
     env: dict[str, Any]
     sensor: dict[str, Any]
     max_steps: int | None = None
+    random_seeds: int | None = None
+    """Seeds per random terrain (the first ones of ``seeds``); ``None``: all."""
+
+    def episode_seeds(self, terrain_seed: int | None) -> tuple[int, ...]:
+        """The episode seeds of a fixed scene (``None``) or a random terrain."""
+        if terrain_seed is None or self.random_seeds is None:
+            return self.seeds
+        return self.seeds[: self.random_seeds]
 
     def terrain_seeds(self) -> tuple[int, ...]:
         """The ``random`` terrains of the suite (test split, in order)."""
@@ -220,7 +232,7 @@ class Suite:
             for v in self.vehicles
             for s, t in scenes
             for m in self.methods
-            for seed in self.seeds
+            for seed in self.episode_seeds(t)
         ]
 
     def _scene_ids(self) -> tuple[str, ...]:
@@ -241,8 +253,9 @@ class Suite:
         return kwargs
 
     def as_dict(self) -> dict[str, Any]:
-        """JSON-able content (what the results folder's manifest stores and hashes)."""
-        return {
+        """JSON-able content (what the results folder's manifest stores and hashes;
+        ``random_seeds`` only when set, so suites without it keep their digest)."""
+        content = {
             "name": self.name,
             "description": self.description,
             "vehicles": list(self.vehicles),
@@ -254,6 +267,9 @@ class Suite:
             "env": dict(self.env),
             "sensor": dict(self.sensor),
         }
+        if self.random_seeds is not None:
+            content["random_seeds"] = self.random_seeds
+        return content
 
     def digest(self) -> str:
         """sha256 of :meth:`as_dict` (the description excluded): what makes two suites the
@@ -421,6 +437,19 @@ def parse_suite(raw: Mapping[str, Any], where: str = "suite") -> Suite:
             f"{where}: seeds must be a count >= 1 or a list of distinct integers >= 0, "
             f"got {seeds_raw!r}"
         )
+    random_seeds = raw.get("random_seeds")
+    if random_seeds is not None:
+        if not random_scenes:
+            raise ValueError(f"{where}: random_seeds needs random_scenes > 0")
+        if (
+            not isinstance(random_seeds, int)
+            or isinstance(random_seeds, bool)
+            or not 1 <= random_seeds <= len(seeds)
+        ):
+            raise ValueError(
+                f"{where}: random_seeds must be an integer in 1..{len(seeds)} (the number of "
+                f"seeds), got {random_seeds!r}"
+            )
     max_steps = raw.get("max_steps")
     if max_steps is not None and (not isinstance(max_steps, int) or max_steps < 1):
         raise ValueError(f"{where}: max_steps must be an integer >= 1, got {max_steps!r}")
@@ -457,6 +486,7 @@ def parse_suite(raw: Mapping[str, Any], where: str = "suite") -> Suite:
         env=dict(env),
         sensor=dict(sensor),
         max_steps=max_steps,
+        random_seeds=random_seeds,
     )
     # one env config per vehicle, checked without building a world (a bad field fails here)
     from scate_gym.config import from_dict

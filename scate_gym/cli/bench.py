@@ -7,11 +7,13 @@ Example::
     scate-bench --suite paper --out results/paper --methods scate,oracle --seeds 3
     scate-bench --suite tiny.toml --out /tmp/tiny --executor ray [--address HOST:PORT]
     scate-bench report results/paper
+    scate-bench adopt old/paper --suite paper --out results/paper
 
 Rerunning the same command resumes: the episodes already in ``DIR/results.csv`` are skipped.
 ``--vehicles``, ``--scenes``, ``--methods`` and ``--seeds K`` (the first K seeds) run part of a
 suite into the same folder; the rest can follow later. The run prints how many episodes it ran
-and its wall time, and records both in ``DIR/suite.json``.
+and its wall time, and records both in ``DIR/suite.json``. ``adopt SRC`` copies into a folder
+of a revised suite the rows of an older folder whose episodes the suite still runs the same way.
 """
 
 from __future__ import annotations
@@ -85,10 +87,38 @@ def _report_main(argv: list[str]) -> int:
     return 0
 
 
+def _adopt_main(argv: list[str]) -> int:
+    from scate_gym.bench.report import write_report
+    from scate_gym.bench.runner import adopt_rows
+
+    ap = argparse.ArgumentParser(
+        prog="scate-bench adopt",
+        description="copy the still-valid rows of an older results folder into a suite's folder",
+    )
+    ap.add_argument("src", help="results folder of an earlier revision of the suite")
+    ap.add_argument("--suite", required=True, help="suite name or TOML path")
+    ap.add_argument("--out", required=True, help="results folder of --suite (created)")
+    ap.add_argument("--no-plots", action="store_true")
+    args = ap.parse_args(argv)
+    try:
+        report = adopt_rows(args.src, load_suite(args.suite), args.out)
+        write_report(args.out, plots=not args.no_plots)
+    except (ValueError, BenchError) as exc:
+        print(f"scate-bench adopt: error: {exc}", file=sys.stderr)
+        return 2
+    print(
+        f"adopted {report.adopted} row(s) into {args.out}; left {report.changed} whose episode "
+        f"changed and {report.absent} not in the suite; {report.present} were there already"
+    )
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["report"]:
         return _report_main(argv[1:])
+    if argv[:1] == ["adopt"]:
+        return _adopt_main(argv[1:])
     args = _parser().parse_args(argv)
     if not args.suite or not args.out:
         print("scate-bench: error: --suite and --out are required", file=sys.stderr)

@@ -8,7 +8,8 @@ differs, before torch sees a tensor.
 
 By import string: ``load_agent("scate_model.rl.agent:RLAgent", vehicle)`` calls
 :meth:`RLAgent.for_vehicle`, which loads ``<policy_root>/<method>/<vehicle name>/``
-(:data:`DEFAULT_POLICY_ROOT` = ``benchmarks/policies`` of the source checkout).
+(:data:`DEFAULT_POLICY_ROOT` = ``scate_model/policies``, package data: the shipped policies
+resolve the same in a source checkout and in an installed wheel).
 """
 
 from __future__ import annotations
@@ -44,7 +45,7 @@ POLICY_FILE = "policy.zip"
 LAST_CHECKPOINT = Path("checkpoints") / "last.zip"
 _COSMETIC = ("color_rgba",)
 """Vehicle spec fields a policy does not depend on (not compared on load)."""
-DEFAULT_POLICY_ROOT = Path(__file__).resolve().parents[2] / "benchmarks" / "policies"
+DEFAULT_POLICY_ROOT = Path(__file__).resolve().parents[1] / "policies"
 """Where :meth:`RLAgent.for_vehicle` looks for ``<method>/<vehicle>/`` policy folders."""
 
 
@@ -268,7 +269,9 @@ class RLAgent:
         return cls(policy, vehicle=vehicle, **kwargs)
 
     def reset(self) -> None:
-        """Nothing to forget: the policies are feed-forward."""
+        """A new episode: the policies are feed-forward, but an extra-channel hook that keeps
+        a map (the ScaTE cost channels) forgets it."""
+        self.encoder.reset()
 
     def observe(
         self, obs: Mapping[str, np.ndarray], info: Mapping[str, Any] | None = None

@@ -563,6 +563,44 @@ def _new_manifest(config: TrainConfig, seed: int, encoder: BevEncoder) -> dict[s
     }
 
 
+def _optimizers(model: Any) -> list[Any]:
+    """The torch optimizers an SB3 model saves (PPO: ``policy.optimizer``; SAC: actor, critic
+    and entropy-coefficient optimizers)."""
+    import torch
+    from stable_baselines3.common.save_util import recursive_getattr
+
+    names = model._get_torch_save_params()[0]
+    found = [recursive_getattr(model, name) for name in names]
+    return [o for o in found if isinstance(o, torch.optim.Optimizer)]
+
+
+def save_inference_policy(model: Any, path: str | Path) -> None:
+    """``model.save(path)`` without the optimizers' moment estimates (Adam's ``exp_avg`` and
+    ``exp_avg_sq``, two thirds of a PPO file): what acting needs, a third of the size. The
+    model in memory keeps its state; resuming a run uses ``checkpoints/last.zip``, which has
+    it all. A model loaded from such a file trains on with fresh moments."""
+    optimizers = _optimizers(model)
+    saved = [o.state_dict() for o in optimizers]
+    try:
+        for o in optimizers:
+            o.state.clear()
+        model.save(path)
+    finally:
+        for o, state in zip(optimizers, saved, strict=True):
+            o.load_state_dict(state)
+
+
+def slim_policy(folder: str | Path) -> Path:
+    """Rewrite ``folder/policy.zip`` (a finished policy folder) as :func:`save_inference_policy`
+    writes it, atomically; returns the path. For policies saved before that was the default."""
+    from scate_model.rl.agent import _algo_class, read_manifest
+
+    path = Path(folder) / POLICY_FILE
+    model = _algo_class(read_manifest(folder)["algo"]).load(path, device="cpu")
+    _atomic_write(path, lambda tmp: save_inference_policy(model, tmp))
+    return path
+
+
 def save_policy(
     model: Any,
     out: str | Path,
@@ -573,6 +611,7 @@ def save_policy(
 ) -> Path:
     """Write ``model`` as a finished policy folder (``policy.zip`` + ``manifest.json``, both
     atomically) that :class:`~scate_model.rl.agent.RLAgent` loads; returns ``out/policy.zip``.
+    The policy file holds no optimizer moments (:func:`save_inference_policy`).
 
     Args:
         model: an SB3 PPO / SAC model on the :class:`BevEncoder` observation of ``config.bev``.
@@ -581,7 +620,7 @@ def save_policy(
     """
     out = Path(out)
     manifest = dict(manifest or _new_manifest(config, seed, make_encoder(config)))
-    _atomic_write(out / POLICY_FILE, lambda tmp: model.save(tmp))
+    _atomic_write(out / POLICY_FILE, lambda tmp: save_inference_policy(model, tmp))
     manifest.update(status="done", policy=POLICY_FILE, timesteps=int(model.num_timesteps))
     write_json_atomic(out / MANIFEST, manifest)
     return out / POLICY_FILE

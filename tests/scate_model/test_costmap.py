@@ -192,3 +192,46 @@ def test_navigation_cost_prices_out_of_map_high_and_finite() -> None:
     assert float(cost.terms["uncertainty"][1]) == pytest.approx(5 * per_step)
     assert float(cost.terms["uncertainty"][0]) == 0.0
     assert pred.head_calls == 2 and pred.head_rows == 2 * 3 * 5 * 4  # one batch per call
+
+
+def test_mean_fusion_averages_scans_and_latest_replaces() -> None:
+    """A cell scored 0 by one scan and 1 by the next reads 0.5 with ``mean`` fusion (equal
+    point counts) and 1 with ``latest``; the past's weight is capped."""
+    flat = ground_points((-1, 1), (-1, 1), step=0.25, z=0.0)  # 1 point per 0.25 m cell
+    raised = flat.copy()
+    raised[:, 2] = 1.0  # the fake scores z >= 0.5 as 0
+    xy = torch.tensor([[0.0, 0.0]])
+    for fusion, expected in (("latest", 1.0), ("mean", 0.5)):
+        cm = CostMap({"size_m": 10.0, "inflate_m": 0.0, "score_fusion": fusion}, feature_dim=3)
+        cm.integrate(HeightPredictor(), raised)
+        cm.integrate(HeightPredictor(), flat)
+        assert float(cm.lookup(xy).score[0]) == pytest.approx(expected)
+        assert float(cm.lookup(xy).height_m[0]) == pytest.approx(0.0)  # heights: newest scan
+    cm = CostMap(
+        {"size_m": 10.0, "inflate_m": 0.0, "score_fusion": "mean", "fusion_max_points": 1},
+        feature_dim=3,
+    )
+    for _ in range(5):
+        cm.integrate(HeightPredictor(), raised)
+    cm.integrate(HeightPredictor(), flat)  # past capped at 1 point: (0 * 1 + 1 * 1) / 2
+    assert float(cm.lookup(xy).score[0]) == pytest.approx(0.5)
+    # the fused score scrolls with the window
+    cm.recentre((20.0, 0.0))
+    cm.recentre((0.0, 0.0))
+    assert not bool(cm.lookup(xy).known[0])
+
+
+def test_opening_drops_lone_false_alarms_and_keeps_obstacles() -> None:
+    pts = ground_points((-4, 4), (-4, 4), step=0.25, z=0.0)
+    lone = (np.abs(pts[:, 0] - 1.0) < 0.1) & (np.abs(pts[:, 1] + 1.0) < 0.1)  # one cell
+    block = (np.abs(pts[:, 0] - 2.1) < 0.2) & (np.abs(pts[:, 1] - 2.1) < 0.2)  # 2 x 2 cells
+    pts[lone | block, 2] = 1.0
+    probe = torch.tensor([[1.0, -1.0], [2.0, 2.0], [2.25, 2.25]])
+    for k, expected in ((1, [0.0, 0.0, 0.0]), (2, [0.5, 0.0, 0.0])):  # lone: at the threshold
+        cm = CostMap({"size_m": 10.0, "inflate_m": 0.0, "min_obstacle_cells": k}, feature_dim=3)
+        cm.integrate(HeightPredictor(), pts)
+        np.testing.assert_allclose(cm.lookup(probe).score.numpy(), expected)
+    with pytest.raises(ValueError, match="min_obstacle_cells"):
+        CostMap({"min_obstacle_cells": 0})
+    with pytest.raises(ValueError, match="score_fusion"):
+        CostMap({"score_fusion": "max"})

@@ -25,6 +25,7 @@ from scate_model.rl.train import (
     make_env,
     make_train_config,
     save_policy,
+    slim_policy,
     train,
 )
 
@@ -140,6 +141,21 @@ def test_save_load_round_trip_gives_the_same_actions(tmp_path: Path) -> None:
         np.testing.assert_array_equal(a, b)
         actions.append(a)
     assert np.ptp(np.array(actions), axis=0).max() > 0  # the actions depend on the observation
+
+    # The shipped file holds no optimizer moments; the model in memory keeps them.
+    assert len(model.policy.optimizer.state) > 0
+    assert len(loaded.model.policy.optimizer.state) == 0
+    full = tmp_path / "full"
+    full.mkdir()
+    model.save(full / "policy.zip")
+    shutil.copy(tmp_path / "manifest.json", full / "manifest.json")
+    size = (full / "policy.zip").stat().st_size
+    assert (tmp_path / "policy.zip").stat().st_size < 0.6 * size
+    slim_policy(full)  # a policy saved with its moments, slimmed after the fact
+    assert (full / "policy.zip").stat().st_size < 0.6 * size
+    again = RLAgent(full, vehicle=load_vehicle("compact_car"))
+    for (obs, info), a in zip(_raw_observations(), actions, strict=True):
+        np.testing.assert_array_equal(again.act(obs, info), a)
 
 
 def test_policy_for_another_vehicle_or_layout_is_refused(run_dir: Path, tmp_path: Path) -> None:

@@ -156,3 +156,36 @@ def test_cli_runs_resumes_and_reports(tmp_path: Path, capsys) -> None:
     assert "unknown suite 'no_such_suite'" in capsys.readouterr().err
     assert main(["--suite", str(suite_file), "--out", str(out), "--methods", "oracle"]) == 2
     assert "no method 'oracle'" in capsys.readouterr().err
+
+
+def test_adopt_copies_the_rows_a_revised_suite_still_runs_the_same(tmp_path: Path) -> None:
+    """A revision adds a seed and changes one method's agent: the pure-pursuit rows carry
+    over with their path files, the wobble rows (agent changed) do not, and running the
+    revised suite then only runs what is missing, giving the rows of a fresh run."""
+    old = tiny_suite(tmp_path, vehicles=["suv"])
+    run_suite(old, tmp_path / "old", progress=False)
+    new = tiny_suite(
+        tmp_path,
+        vehicles=["suv"],
+        seeds=3,
+        agents={"wobble": {"agent": f"{HELPERS}:CrashingAgent", "kwargs": {"crash_at": 1000}}},
+    )
+    assert new.digest() != old.digest()
+    with pytest.raises(BenchError, match="another --out folder"):
+        run_suite(new, tmp_path / "old", progress=False)
+    assert main(["adopt", str(tmp_path / "old"), "--suite", "x.toml", "--out", "y"]) == 2
+    from scate_gym.bench.runner import adopt_rows
+
+    report = adopt_rows(tmp_path / "old", new, tmp_path / "new")
+    assert (report.adopted, report.changed, report.absent, report.present) == (2, 2, 0, 0)
+    adopted = rows_of(tmp_path / "new")
+    assert [r["key"] for r in adopted] == ["suv/small/pure_pursuit/0", "suv/small/pure_pursuit/1"]
+    assert all(path_file(tmp_path / "new", r["key"]).is_file() for r in adopted)
+    runs = json.loads((tmp_path / "new" / "suite.json").read_text())["runs"]
+    assert runs[0]["episodes_adopted"] == 2 and runs[0]["source_digest"] == old.digest()
+    again = adopt_rows(tmp_path / "old", new, tmp_path / "new")
+    assert (again.adopted, again.present) == (0, 2)
+    finished = run_suite(new, tmp_path / "new", progress=False)
+    assert finished.episodes_run == 4 and finished.episodes_skipped == 2
+    run_suite(new, tmp_path / "fresh", progress=False)
+    assert rows_of(tmp_path / "new") == rows_of(tmp_path / "fresh")

@@ -19,12 +19,13 @@ BASE = {
 
 def test_shipped_suites_parse() -> None:
     paper = load_suite("paper")
-    assert len(paper.jobs()) == 3 * (4 + 20) * 11 * 5
+    assert len(paper.jobs()) == 3 * 11 * (4 * 5 + 20 * 1)
     assert set(paper.methods) <= set(METHODS)
     keys = [j.key for j in paper.jobs()]
     assert len(set(keys)) == len(keys)
     random_jobs = [j for j in paper.jobs() if j.scene == "random"]
     assert {j.terrain_seed for j in random_jobs} == set(range(1_000_000, 1_000_020))
+    assert {j.seed for j in random_jobs} == {0}  # random_seeds = 1
     assert paper.env_kwargs(random_jobs[0])["split"] == "test"
     assert paper.env_kwargs(random_jobs[0])["lidar"]["range_noise_std_m"] == pytest.approx(0.01)
     quick = load_suite("quick")
@@ -47,6 +48,8 @@ def test_shipped_suites_parse() -> None:
         ({"agents": {"mine": {"agent": "a:B"}}}, "not listed in 'methods'"),
         ({"methods": ["mine"], "agents": {"mine": {"agnet": "a:B"}}}, "unknown key"),
         ({"methods": ["pure_pursuit", "pure_pursuit"]}, "twice"),
+        ({"random_seeds": 1}, "needs random_scenes"),
+        ({"random_scenes": 2, "random_seeds": 3}, r"random_seeds must be an integer in 1\.\.2"),
     ],
 )
 def test_bad_suites_name_the_problem(change: dict, message: str) -> None:
@@ -91,6 +94,21 @@ def test_select_and_digest(tmp_path: Path) -> None:
     assert other.digest() != suite.digest()
     same = parse_suite({**BASE, "vehicles": ["suv", "compact_car"], "seeds": 3, "description": "x"})
     assert same.digest() == suite.digest()
+
+
+def test_random_seeds_run_fewer_seeds_per_terrain_and_keep_old_digests() -> None:
+    base = {**BASE, "seeds": 3, "random_scenes": 2}
+    everywhere = parse_suite(base)
+    assert len(everywhere.jobs()) == (1 + 2) * 3
+    one = parse_suite({**base, "random_seeds": 1})
+    assert [j.key for j in one.jobs() if j.terrain_seed is not None] == [
+        "suv/random@1000000/pure_pursuit/0",
+        "suv/random@1000001/pure_pursuit/0",
+    ]
+    assert len([j for j in one.jobs() if j.terrain_seed is None]) == 3
+    assert one.digest() != everywhere.digest()
+    assert "random_seeds" not in everywhere.as_dict()  # suites without it keep their digest
+    assert len(one.select(scenes=["random"], seeds=3)) == 2
 
 
 def test_scene_file_paths_get_their_stem_as_name(tmp_path: Path) -> None:
