@@ -1,5 +1,5 @@
 """A non-editable install works from outside the repository: the data folders, the benchmark
-suites and the shipped checkpoints ship in the wheel (the README's first command needs them)."""
+suites, the shipped checkpoints and RL policies ship in the wheel (the README's first command needs them)."""
 
 from __future__ import annotations
 
@@ -29,6 +29,10 @@ assert {"paper", "quick"} <= set(suite_names()), suite_names()
 assert len(load_suite("quick").jobs()) == 24
 from scate_model.shipped import default_checkpoint
 assert default_checkpoint("suv").is_file(), default_checkpoint("suv")
+from scate_model.rl.agent import DEFAULT_POLICY_ROOT
+shipped = DEFAULT_POLICY_ROOT / "rl_ppo" / "compact_car"
+assert "site-packages" in str(shipped), shipped
+assert (shipped / "policy.zip").is_file() and (shipped / "manifest.json").is_file(), shipped
 print("OK", scate_gym.__file__)
 """
 

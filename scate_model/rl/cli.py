@@ -41,10 +41,12 @@ def _parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True)
 
     tr = sub.add_parser("train", help="train (or resume) a PPO / SAC policy")
-    tr.add_argument("--algo", choices=("ppo", "sac"), default="ppo")
+    tr.add_argument("--algo", choices=("ppo", "sac"), default=None, help="default: ppo")
     tr.add_argument("--vehicle", required=True, help="vehicle name or TOML path")
-    tr.add_argument("--scenes", type=_scenes, default=["random"], help="comma-separated scenes")
-    tr.add_argument("--steps", type=int, required=True, help="total env steps")
+    tr.add_argument(
+        "--scenes", type=_scenes, default=None, help="comma-separated scenes (default: random)"
+    )
+    tr.add_argument("--steps", type=int, default=None, help="total env steps (or from --config)")
     tr.add_argument("--out", type=Path, required=True, help="run folder (resumed if it exists)")
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--n-envs", type=int, default=0, help="parallel envs (default: CPU count)")
@@ -100,6 +102,8 @@ def _train(args: argparse.Namespace) -> int:
         "update_threads": args.update_threads,
     }
     config = make_train_config(data, **{k: v for k, v in flags.items() if v is not None})
+    if args.steps is None and "steps" not in data:
+        raise ValueError("give --steps N (total env steps) or steps = N in the --config file")
     path = train(
         config,
         seed=args.seed,
