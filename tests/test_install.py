@@ -1,5 +1,6 @@
 """A non-editable install works from outside the repository: the data folders, the benchmark
-suites, the shipped checkpoints and RL policies ship in the wheel (the README's first command needs them)."""
+suites, the shipped checkpoints and the RL policies ship in the wheel (the README's first
+command needs the suites and checkpoints, the paper suite the policies)."""
 
 from __future__ import annotations
 
