@@ -151,9 +151,19 @@ class Predictor:
         ).to(features.dtype)
         mean = torch.empty(len(features), dtype=features.dtype, device=features.device)
         std = torch.empty_like(mean)
-        for w in range(self.num_wheels):
-            sel = wheel == w
-            if sel.any():
-                mu, sd = self.net.regress(features[sel], state[sel], w)
-                mean[sel], std[sel] = mu, sd
+        counts = torch.bincount(wheel, minlength=self.num_wheels)
+        if len(wheel) < 2 or bool((wheel[1:] >= wheel[:-1]).all()):
+            # wheel-major blocks (the controller's layout): slices, no masked copies
+            start = 0
+            for w, n in enumerate(counts.tolist()):
+                if n:
+                    rows = slice(start, start + n)
+                    mean[rows], std[rows] = self.net.regress(features[rows], state[rows], w)
+                    start += n
+        else:
+            for w in range(self.num_wheels):
+                sel = wheel == w
+                if counts[w]:
+                    mu, sd = self.net.regress(features[sel], state[sel], w)
+                    mean[sel], std[sel] = mu, sd
         return mean * self.static_wheel_load_n, std * self.static_wheel_load_n

@@ -117,3 +117,27 @@ def test_drive_scate_policy_with_the_default_checkpoint(
     assert metrics["steps"] == 3 and 0.0 <= metrics["bump_fraction"] <= 1.0
     printed = capsys.readouterr().out
     assert f"policy=scate checkpoint={shipped_dir / 'suv' / 'scate.pt'}" in printed
+
+
+def test_wheel_force_gives_the_same_rows_in_any_wheel_order() -> None:
+    """The controller's wheel-major batch takes a sliced fast path; any other order the
+    masked one: the same row gets the same numbers either way, bitwise."""
+    import torch
+
+    from scate_model.predictor import Predictor
+    from scate_model.shipped import default_checkpoint
+
+    predictor = Predictor.from_checkpoint(default_checkpoint("suv"))
+    gen = torch.Generator().manual_seed(0)
+    n = 300
+    feats = torch.randn(4 * n, predictor.feature_dim, generator=gen)
+    speed = 5.0 * torch.rand(4 * n, generator=gen)
+    heading = 6.0 * torch.rand(4 * n, generator=gen)
+    wheel = torch.arange(4).repeat_interleave(n)
+    perm = torch.randperm(4 * n, generator=gen)
+    mean, std = predictor.wheel_force(feats, speed, heading, wheel)
+    mean_p, std_p = predictor.wheel_force(feats[perm], speed[perm], heading[perm], wheel[perm])
+    assert torch.equal(mean[perm], mean_p) and torch.equal(std[perm], std_p)
+    assert mean.std() > 0  # the rows differ: the head sees features, speed and wheel
+    one = predictor.wheel_force(feats[:1], speed[:1], heading[:1], wheel[:1])
+    assert torch.equal(one[0], mean[:1])
