@@ -13,6 +13,7 @@ import shutil
 import sys
 from pathlib import Path
 
+from scate_gym.vehicle import load_vehicle
 from scate_model.rl.agent import DEFAULT_POLICY_ROOT, RLAgent, read_manifest
 from scate_model.rl.train import slim_policy
 
@@ -34,7 +35,8 @@ def main(argv: list[str]) -> int:
         if (run / name).is_file():
             shutil.copy2(run / name, dest / name)
     slim_policy(dest)
-    RLAgent(dest)  # loads: manifest, layout and model agree
+    # it loads: the manifest, the observation layout and the model agree
+    RLAgent(dest, vehicle=load_vehicle(manifest["vehicle"]["name"]))
     size = sum(f.stat().st_size for f in dest.iterdir())
     print(f"shipped {dest} ({size / 1e6:.2f} MB)")
     return 0

@@ -125,6 +125,17 @@ def resolve_extra_channels(
     return hook, tuple(str(n) for n in names)
 
 
+def _saved_vehicle(record: Mapping[str, Any]) -> VehicleSpec | None:
+    """The shipped vehicle a manifest names (for an extra-channel factory that needs one when
+    no vehicle was given), or ``None`` if it is not a shipped vehicle."""
+    from scate_gym.vehicle import load_vehicle
+
+    try:
+        return load_vehicle(str(record.get("name")))
+    except (ValueError, FileNotFoundError):
+        return None
+
+
 def _algo_class(name: str) -> Any:
     from stable_baselines3 import PPO, SAC
 
@@ -195,7 +206,7 @@ class RLAgent:
         factory = str(manifest["config"].get("extra_channels") or "")
         if extra_channels is None and not names and factory:
             extra_channels, names = resolve_extra_channels(
-                factory, manifest["config"].get("bev"), vehicle
+                factory, manifest["config"].get("bev"), vehicle or _saved_vehicle(saved_vehicle)
             )
         if names != saved_extra:
             raise PolicyMismatchError(

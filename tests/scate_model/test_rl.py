@@ -45,7 +45,9 @@ SMALL = {
 
 
 def quarter_channel(bev, vehicle):
-    """An extra-channel factory (by import string): one channel of 0.25 everywhere."""
+    """An extra-channel factory (by import string): one channel of 0.25 everywhere. Like the
+    ScaTE channels it needs the vehicle (an agent loaded without one gets the manifest's)."""
+    assert vehicle is not None and vehicle.name == "compact_car", vehicle
     h, w = bev.cells
 
     def hook(obs, info):
