@@ -161,6 +161,12 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
         default=0,
         help="torch threads of the PPO updates (0 = one per core, the TrainConfig default)",
     )
+    parser.add_argument(
+        "--extra-channels",
+        default="",
+        help="extra BEV channels by import string, e.g. "
+        "scate_model.rl.scate_channels:scate_channels (rl_ppo_scate's; default: none)",
+    )
     parser.add_argument("--json", type=Path, default=None, help="write the figures to this file")
     args = parser.parse_args(argv)
     try:
@@ -202,6 +208,7 @@ def main(argv: list[str] | None = None) -> int:
             buffer_size=10_000,
             vec_env=args.vec_env,
             update_threads=args.update_threads,
+            extra_channels=args.extra_channels,
         )
         configs[n] = config.as_dict()
         t = time.perf_counter()
@@ -214,6 +221,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{args.vehicle} on {args.scene}, LiDAR {args.lidar}, {args.vec_env} vec env, "
         f"{args.rollouts} rollouts x {args.n_steps} steps/env per block, {args.repeats} blocks "
         f"(medians), {os.cpu_count()} CPUs"
+        + (f", extra channels {args.extra_channels}" if args.extra_channels else "")
     )
     print(format_table(results))
     print(
@@ -234,6 +242,7 @@ def main(argv: list[str] | None = None) -> int:
                 "lidar": args.lidar,
                 "vec_env": args.vec_env,
                 "update_threads": args.update_threads,
+                "extra_channels": args.extra_channels,
                 "seed": SEED,
                 "train_configs": configs,
             },
