@@ -49,7 +49,12 @@ def _parser() -> argparse.ArgumentParser:
     tr.add_argument("--steps", type=int, default=None, help="total env steps (or from --config)")
     tr.add_argument("--out", type=Path, required=True, help="run folder (resumed if it exists)")
     tr.add_argument("--seed", type=int, default=0)
-    tr.add_argument("--n-envs", type=int, default=0, help="parallel envs (default: CPU count)")
+    tr.add_argument(
+        "--n-envs",
+        type=int,
+        default=None,
+        help="parallel envs (default: --config's, else CPU count)",
+    )
     tr.add_argument("--lidar", default=None, help="LiDAR preset (default hdl32)")
     tr.add_argument("--eval-every", type=int, default=None, help="env steps between evaluations")
     tr.add_argument("--eval-episodes", type=int, default=None, help="episodes per scene and eval")

@@ -230,3 +230,30 @@ def test_extra_channel_factory_trains_saves_and_reloads(tmp_path: Path) -> None:
         RLAgent(tmp_path, extra_channels=lambda o, i: None, extra_channel_names=["x"])
     with pytest.raises(ValueError, match="cannot load extra_channels"):
         make_env(make_train_config(SMALL, extra_channels="tests.nowhere:f"), "scenario_1")
+
+
+def test_cli_train_takes_the_config_file_unless_a_flag_overrides(
+    tmp_path: Path, monkeypatch
+) -> None:
+    """`scate-rl train --config F` keeps F's fields (steps, n_envs, algo, scenes) unless a flag
+    is given: flag defaults must not override the file."""
+    import scate_model.rl.train as rl_train
+
+    seen = {}
+
+    def fake_train(config, **kwargs):
+        seen["config"] = config
+        return tmp_path / "policy.zip"
+
+    monkeypatch.setattr(rl_train, "train", fake_train)
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('steps = 123\nn_envs = 2\nscenes = ["scenario_2"]\n')
+    assert cli_main(["train", "--config", str(cfg), "--vehicle", "suv", "--out", "x"]) == 0
+    config = seen["config"]
+    assert (config.steps, config.n_envs, config.scenes, config.algo) == (
+        123, 2, ("scenario_2",), "ppo"
+    )  # fmt: skip
+    assert cli_main(["train", "--config", str(cfg), "--vehicle", "suv", "--out", "x",
+                     "--n-envs", "1", "--steps", "7"]) == 0  # fmt: skip
+    assert (seen["config"].steps, seen["config"].n_envs) == (7, 1)
+    assert cli_main(["train", "--vehicle", "suv", "--out", "x"]) == 2  # no steps anywhere
