@@ -74,7 +74,7 @@ class ScateChannels:
         checkpoint: str | Path | None = None,
         model: str = "scate",
         perception_every: int = 5,
-        costmap: CostMapConfig | Mapping[str, Any] | None = None,
+        costmap: CostMapConfig | dict[str, Any] | None = None,
         force_full_scale: float = 4.0,
     ) -> None:
         if vehicle is None:
@@ -98,14 +98,11 @@ class ScateChannels:
         self.vehicle = vehicle
         self.perception_every = int(perception_every)
         self.force_full_scale = float(force_full_scale)
-        self.static_load_n = float(getattr(predictor, "static_wheel_load_n", 0.0)) or (
-            vehicle.mass_kg * 9.81 / vehicle.num_wheels
+        self.static_load_n = vehicle.static_wheel_load_n
+        self.costmap = CostMap(
+            CostMapConfig(size_m=48.0) if costmap is None else costmap,
+            feature_dim=int(predictor.feature_dim),
         )
-        if costmap is None:
-            costmap = CostMapConfig(size_m=48.0)
-        elif not isinstance(costmap, CostMapConfig):
-            costmap = CostMapConfig(**dict(costmap))
-        self.costmap = CostMap(costmap, feature_dim=int(predictor.feature_dim))
         self.centres_m = BevEncoder(bev).cell_centers_m()
         """(H, W, 2) BEV-frame cell centres [m]."""
         self.skipped_scans = 0

@@ -19,12 +19,6 @@ BEV = BevConfig(cells=(16, 16), cell_size_m=1.0, behind_m=4.0)
 CAR = load_vehicle("compact_car")
 
 
-class LoadPredictor(HeightPredictor):
-    """:class:`HeightPredictor` with the static wheel load a real predictor carries."""
-
-    static_wheel_load_n = 2943.0
-
-
 def _cloud(obstacle_x_m: float) -> np.ndarray:
     """World points on a 0.25 m grid over [-20, 20]^2 at z = 0, raised to z = 1 (scored 0 by
     the fake predictor) where x > ``obstacle_x_m``."""
@@ -46,7 +40,9 @@ def _step(hook, points: np.ndarray, xy=(0.0, 0.0), yaw: float = 0.0, speed: floa
 
 
 def _hook(**kwargs) -> ScateChannels:
-    return ScateChannels(BEV, CAR, predictor=LoadPredictor(), **kwargs)
+    return ScateChannels(
+        BEV, CAR, predictor=HeightPredictor(static_n=CAR.static_wheel_load_n), **kwargs
+    )
 
 
 def test_channels_are_the_map_read_in_the_heading_frame() -> None:
@@ -109,9 +105,9 @@ def test_reset_forgets_the_map_and_the_force_follows_speed() -> None:
 
 def test_bad_input_is_refused() -> None:
     with pytest.raises(ValueError, match="need the vehicle"):
-        ScateChannels(BEV, None, predictor=LoadPredictor())
+        ScateChannels(BEV, None, predictor=HeightPredictor())
     with pytest.raises(ValueError, match="predictor is for 'suv'"):
-        ScateChannels(BEV, CAR, predictor=LoadPredictor(vehicle="suv"))
+        ScateChannels(BEV, CAR, predictor=HeightPredictor(vehicle="suv"))
     with pytest.raises(ValueError, match="perception_every"):
         _hook(perception_every=0)
     hook = _hook()
