@@ -25,6 +25,7 @@ control), control every step. All randomness comes from one ``torch.Generator`` 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 from typing import Any
@@ -76,6 +77,33 @@ def load_predictor(checkpoint: str | Path, vehicle: str) -> TraversabilityPredic
             f"not {vehicle!r}; use a checkpoint of {vehicle!r}"
         )
     return predictor
+
+
+def _calibrated_costmap(
+    predictor: TraversabilityPredictor, contact_share: float, costmap: CostMapConfig | dict | None
+) -> CostMapConfig:
+    """``costmap`` with ``traversable_threshold`` at the score that ``contact_share`` of the
+    predictor's training positives reach (see ``SMPPIAgent``)."""
+    if not 0.0 < contact_share < 1.0:
+        raise ValueError(f"contact_share must be in (0, 1), got {contact_share!r}")
+    quantile = getattr(predictor, "positive_score_quantile", None)
+    if quantile is None:
+        raise ValueError(
+            f"contact_share needs a predictor with positive_score_quantile(); "
+            f"{type(predictor).__name__} has none"
+        )
+    if isinstance(costmap, CostMapConfig):
+        base = costmap  # its threshold is replaced
+    else:
+        if costmap is not None and "traversable_threshold" in costmap:
+            raise ValueError("give either contact_share or costmap.traversable_threshold, not both")
+        base = from_dict(CostMapConfig, dict(costmap or {}), where="costmap")
+    try:
+        threshold = float(quantile(1.0 - contact_share))
+    except Exception as exc:  # PredictionError: no stored quantiles
+        raise ValueError(f"contact_share={contact_share}: {exc}") from exc
+    threshold = min(max(threshold, 1e-6), 1.0)
+    return dataclasses.replace(base, traversable_threshold=threshold)
 
 
 class _MapAgent:
@@ -226,10 +254,18 @@ class SMPPIAgent(_MapAgent):
         smppi, costmap, cost: :class:`SMPPIConfig`, :class:`CostMapConfig`,
             :class:`NavCostConfig` or mappings of their fields.
         perception_every: control steps between cost-map updates.
+        contact_share: calibrate the cost map's ``traversable_threshold`` on the vehicle's own
+            wheel contacts instead of the classifier's 0.5: a cell is traversable where its
+            score is at least that of this share (in (0, 1)) of the training positives, read
+            from the checkpoint's ``positive_score_quantiles`` (:mod:`scate_model.calibrate`;
+            no label involved). ``None`` (default): the costmap config's threshold.
 
     Raises:
         ValueError: neither or both of ``checkpoint`` and ``predictor``; a predictor (or
-            checkpoint) for another vehicle or wheel count; unknown policy.
+            checkpoint) for another vehicle or wheel count; unknown policy; ``contact_share``
+            outside (0, 1), given with a ``costmap`` mapping that sets
+            ``traversable_threshold`` (a :class:`CostMapConfig` instance has its threshold
+            replaced), or with a predictor without stored quantiles.
         ImportError: ``checkpoint`` given and ``scate_model.predictor`` missing.
     """
 
@@ -240,6 +276,7 @@ class SMPPIAgent(_MapAgent):
         policy: str = "scate",
         *,
         predictor: TraversabilityPredictor | None = None,
+        contact_share: float | None = None,
         **kwargs: Any,
     ) -> None:
         spec = load_vehicle(vehicle) if isinstance(vehicle, str) else vehicle
@@ -262,6 +299,9 @@ class SMPPIAgent(_MapAgent):
             )
         self.predictor = predictor
         self.checkpoint = checkpoint
+        self.contact_share = contact_share
+        if contact_share is not None:
+            kwargs["costmap"] = _calibrated_costmap(predictor, contact_share, kwargs.get("costmap"))
         self.skipped_scans = 0
         """Scans the network could not process (too few points), map left unchanged."""
         super().__init__(spec, policy, feature_dim=int(predictor.feature_dim), **kwargs)

@@ -85,6 +85,26 @@ class Predictor:
     def min_points(self) -> int:
         return self.config.model.min_points
 
+    def positive_score_quantile(self, fraction: float) -> float:
+        """The normal score below which ``fraction`` (in [0, 1]) of the training positives lie
+        (linear between the 1 % levels stored by :mod:`scate_model.calibrate`).
+
+        Raises:
+            PredictionError: ``fraction`` outside [0, 1], or a checkpoint without stored
+                quantiles (the message gives the command that adds them).
+        """
+        if not 0.0 <= fraction <= 1.0:
+            raise PredictionError(f"fraction must be in [0, 1], got {fraction!r}")
+        q = self.meta.get("positive_score_quantiles")
+        if q is None:
+            raise PredictionError(
+                f"this {self.method} checkpoint of {self.vehicle} has no positive score "
+                "quantiles; add them with: python -m scate_model.calibrate --data "
+                f"data/train/{self.vehicle} CKPT"
+            )
+        levels = np.linspace(0.0, 1.0, len(q))
+        return float(np.interp(fraction, levels, np.asarray(q, dtype=np.float64)))
+
     @torch.no_grad()
     def features(self, points: np.ndarray) -> torch.Tensor:
         """(N, d) features of a cloud (N, 3) [m] at the training density, in one pass.

@@ -18,7 +18,8 @@ Everything random comes from ``generator`` (model init, crops, augmentation, dro
 sub-sampling): the same generator state gives the same checkpoint, bitwise, on the same machine.
 With ``out_dir``, a resumable checkpoint ``last.pt`` is written every ``checkpoint_every`` steps
 with the optimiser and RNG states, ``losses.csv`` with every step's losses, and at the end
-``model.pt`` (weights and metadata only) and ``losses.png``; rerunning with the same arguments
+``model.pt`` (weights and metadata only, with the training positives' score quantiles of
+:mod:`scate_model.calibrate`) and ``losses.png``; rerunning with the same arguments
 continues from ``last.pt``.
 """
 
@@ -36,6 +37,7 @@ import torch
 import torch.nn.functional as F
 
 from scate_gym.collect.dataset import atomic_write_bytes
+from scate_model.calibrate import positive_score_quantiles
 from scate_model.checkpoint import (
     Checkpoint,
     CheckpointError,
@@ -508,6 +510,14 @@ def train(
     if config.method in ("scate", "svdd") and config.model.radius_quantile > 0:
         calibrate_radius(net, config, data, rng, device)
     final = snapshot(config.steps, with_state=False)
+    # label-free operating points for a navigator (scate_model.calibrate); weights unchanged
+    quantiles, tiles = positive_score_quantiles(final, data)
+    final.meta["positive_score_quantiles"] = [float(v) for v in quantiles]
+    final.meta["positive_score_quantiles_data"] = {
+        "folder": str(data.folder),
+        "manifest_sha256": data_hash,
+        "tiles": tiles,
+    }
     if out is not None:
         save_checkpoint(out / "model.pt", final)
         _write_csv(out / "losses.csv", history)

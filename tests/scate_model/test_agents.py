@@ -196,3 +196,26 @@ def test_oracle_goes_round_a_tree_and_makes_progress(tmp_path) -> None:
             drive_png(tmp_path / "bad.png", terrain, np.zeros((3, 4)))
     finally:
         e.close()
+
+
+def test_contact_share_sets_the_map_threshold_from_the_positives_quantiles() -> None:
+    class Calibrated(HeightPredictor):
+        def positive_score_quantile(self, fraction: float) -> float:
+            return 0.4 + 0.5 * fraction  # positives' scores uniform on [0.4, 0.9]
+
+    agent = SMPPIAgent("compact_car", predictor=Calibrated(), contact_share=0.8, costmap=MAP)
+    assert agent.costmap.config.traversable_threshold == pytest.approx(0.5)
+    assert agent.costmap.config.cell_size_m == MAP["cell_size_m"]  # the rest of MAP holds
+    stricter = SMPPIAgent("compact_car", predictor=Calibrated(), contact_share=0.5)
+    assert stricter.costmap.config.traversable_threshold == pytest.approx(0.65)
+    with pytest.raises(ValueError, match=r"contact_share must be in \(0, 1\)"):
+        SMPPIAgent("compact_car", predictor=Calibrated(), contact_share=1.0)
+    with pytest.raises(ValueError, match="not both"):
+        SMPPIAgent(
+            "compact_car",
+            predictor=Calibrated(),
+            contact_share=0.8,
+            costmap={"traversable_threshold": 0.3},
+        )
+    with pytest.raises(ValueError, match="HeightPredictor has none"):
+        SMPPIAgent("compact_car", predictor=HeightPredictor(), contact_share=0.8)

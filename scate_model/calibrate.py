@@ -1,0 +1,118 @@
+"""Label-free calibration of a checkpoint's traversability threshold from the vehicle's own
+wheel contacts.
+
+The classifier's 0.5 is where the training made it (for scate and svdd: the sphere holding 95 %
+of the training positives' embeddings, ``ModelConfig.radius_quantile``). A navigator may want
+another operating point, e.g. "traversable where the score is at least that of 80 % of the
+cells this vehicle has driven over". That needs the distribution of the normal score over the
+training positives, which this module measures and stores in the checkpoint's metadata:
+
+- ``positive_score_quantiles``: 101 floats, the 0, 1, ..., 100 % quantiles of the normal score
+  of the training dataset's positive points (the points a wheel touched), each tile run through
+  the network whole, as :func:`scate_model.evaluate.evaluate` runs the eval tiles;
+- ``positive_score_quantiles_data``: the dataset folder, its manifest hash and the tiles used.
+
+No semantic label is read. The weights are not touched: a calibrated checkpoint scores every
+point exactly as before. :meth:`scate_model.predictor.Predictor.positive_score_quantile` reads
+the quantiles; ``SMPPIAgent(contact_share=...)`` turns them into the cost map's threshold.
+
+Command line (rewrites each checkpoint in place, atomically)::
+
+    python -m scate_model.calibrate --data data/train/VEHICLE CKPT [CKPT ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from scate_model.checkpoint import Checkpoint, load_checkpoint, manifest_hash, save_checkpoint
+from scate_model.data import TrainingData
+
+__all__ = ["QUANTILE_LEVELS", "add_score_quantiles", "main", "positive_score_quantiles"]
+
+QUANTILE_LEVELS = np.linspace(0.0, 1.0, 101)
+"""The levels (fractions) at which ``positive_score_quantiles`` are stored."""
+
+
+def positive_score_quantiles(
+    checkpoint: Checkpoint, data: TrainingData, *, max_tiles: int = 8, seed: int = 0
+) -> tuple[np.ndarray, list[int]]:
+    """(101,) quantiles of the normal score over the positives of up to ``max_tiles`` tiles of
+    ``data`` (drawn with ``seed`` among the tiles that hold positives), and the tile indices.
+
+    Raises:
+        ValueError: the dataset is for another vehicle than the checkpoint, or
+            ``max_tiles < 1``.
+    """
+    from scate_model.predictor import Predictor
+
+    if max_tiles < 1:
+        raise ValueError(f"max_tiles must be >= 1, got {max_tiles}")
+    if data.vehicle_name != checkpoint.vehicle:
+        raise ValueError(
+            f"dataset {data.folder} is of vehicle {data.vehicle_name!r}, the checkpoint of "
+            f"{checkpoint.vehicle!r}: calibrate on the vehicle's own training data"
+        )
+    predictor = Predictor(checkpoint)
+    candidates = [
+        i
+        for i, t in enumerate(data.tiles)
+        if t.positive.any() and len(t.points) >= predictor.min_points
+    ]
+    if not candidates:
+        raise ValueError(f"dataset {data.folder} has no tile with positives large enough")
+    rng = np.random.default_rng(seed)
+    chosen = sorted(
+        int(i) for i in rng.choice(candidates, size=min(max_tiles, len(candidates)), replace=False)
+    )
+    scores = []
+    for i in chosen:
+        tile = data.tiles[i]
+        feats = predictor.features(tile.points - tile.points.mean(axis=0))
+        scores.append(predictor.score(feats).cpu().numpy()[tile.positive])
+    return np.quantile(np.concatenate(scores), QUANTILE_LEVELS), chosen
+
+
+def add_score_quantiles(
+    path: str | Path, data: TrainingData, *, max_tiles: int = 8, seed: int = 0
+) -> np.ndarray:
+    """Measure :func:`positive_score_quantiles` for the checkpoint at ``path`` and write them
+    into its metadata (atomically; weights, config and training state unchanged)."""
+    ckpt = load_checkpoint(path)
+    q, tiles = positive_score_quantiles(ckpt, data, max_tiles=max_tiles, seed=seed)
+    meta = dict(ckpt.meta)
+    meta["positive_score_quantiles"] = [float(v) for v in q]
+    meta["positive_score_quantiles_data"] = {
+        "folder": str(data.folder),
+        "manifest_sha256": manifest_hash(data.manifest),
+        "tiles": tiles,
+    }
+    save_checkpoint(path, Checkpoint(ckpt.config, meta, ckpt.model, ckpt.train_state))
+    return q
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m scate_model.calibrate",
+        description="Store the training positives' score quantiles in checkpoints (label-free).",
+    )
+    parser.add_argument("checkpoints", nargs="+", type=Path)
+    parser.add_argument("--data", required=True, type=Path, help="the vehicle's training data")
+    parser.add_argument("--tiles", type=int, default=8, help="tiles to score (default 8)")
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    data = TrainingData(args.data)
+    for path in args.checkpoints:
+        q = add_score_quantiles(path, data, max_tiles=args.tiles)
+        levels = " / ".join(f"{q[k]:.3f}" for k in (5, 20, 50))
+        print(f"{path}: positives' score quantiles 5/20/50 % = {levels}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
