@@ -100,7 +100,7 @@ def _calibrated_costmap(
         base = from_dict(CostMapConfig, dict(costmap or {}), where="costmap")
     try:
         threshold = float(quantile(1.0 - contact_share))
-    except Exception as exc:  # PredictionError: no stored quantiles
+    except ValueError as exc:  # PredictionError (a ValueError): no stored quantiles
         raise ValueError(f"contact_share={contact_share}: {exc}") from exc
     threshold = min(max(threshold, 1e-6), 1.0)
     return dataclasses.replace(base, traversable_threshold=threshold)
