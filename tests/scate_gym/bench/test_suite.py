@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from scate_gym.bench.suite import METHODS, Job, load_suite, parse_suite
+from scate_gym.bench.suite import METHODS, Job, load_suite, parse_suite, suite_names
 
 BASE = {
     "name": "t",
@@ -30,6 +30,8 @@ def test_shipped_suites_parse() -> None:
     assert paper.env_kwargs(random_jobs[0])["lidar"]["range_noise_std_m"] == pytest.approx(0.01)
     quick = load_suite("quick")
     assert 0 < len(quick.jobs()) < len(paper.jobs())
+    for name in suite_names():  # the ablation suites (fused, calibrated) parse too
+        assert load_suite(name).jobs(), name
 
 
 @pytest.mark.parametrize(
