@@ -3,7 +3,8 @@
     python benchmarks/diag_pu_auc.py DATA TILES CKPT [CKPT ...]
 
 For each checkpoint, ``TILES`` tiles of the training dataset ``DATA`` (drawn with seed 0 among
-those with positives) are run through the network whole, and on their core points it prints
+those with positives, as ``scate_model.calibrate`` draws them) are run through the network
+whole, and on their core points it prints
 
 - ``pu_auc``: AUROC of the normal score between the positives (wheel contacts) and the
   unlabeled points: needs no class label, so a trainer could select checkpoints on it;
@@ -23,6 +24,7 @@ import sys
 import numpy as np
 import torch
 
+from scate_model.calibrate import sample_tiles, tile_scores
 from scate_model.checkpoint import load_checkpoint
 from scate_model.data import TrainingData
 from scate_model.evaluate import NEGATIVE_CLASSES, POSITIVE_CLASSES, auroc
@@ -35,19 +37,14 @@ def main(argv: list[str]) -> int:
         return 2
     torch.set_num_threads(1)
     data = TrainingData(argv[0])
-    rng = np.random.default_rng(0)
-    candidates = [i for i, t in enumerate(data.tiles) if t.positive.any()]
-    tiles = sorted(rng.choice(candidates, size=min(int(argv[1]), len(candidates)), replace=False))
     for path in argv[2:]:
         pred = Predictor(load_checkpoint(path))
         scores, positive, semantic = [], [], []
-        for i in tiles:
-            tile = data.tiles[int(i)]
-            core = data.dataset.load_tile(int(i))["core"]
-            feats = pred.features(tile.points - tile.points.mean(axis=0))
-            scores.append(pred.score(feats).cpu().numpy()[core])
-            positive.append(tile.positive[core])
-            semantic.append(tile.semantic[core])
+        for i in sample_tiles(data, pred.min_points, int(argv[1])):
+            core = data.dataset.load_tile(i)["core"]
+            scores.append(tile_scores(pred, data, i)[core])
+            positive.append(data.tiles[i].positive[core])
+            semantic.append(data.tiles[i].semantic[core])
         s, p, sem = (np.concatenate(a) for a in (scores, positive, semantic))
         terrain = np.isin(sem, [int(c) for c in POSITIVE_CLASSES])
         known = terrain | np.isin(sem, [int(c) for c in NEGATIVE_CLASSES])

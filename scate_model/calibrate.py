@@ -25,56 +25,89 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 
 from scate_model.checkpoint import Checkpoint, load_checkpoint, manifest_hash, save_checkpoint
 from scate_model.data import TrainingData
+from scate_model.predictor import Predictor
 
-__all__ = ["QUANTILE_LEVELS", "add_score_quantiles", "main", "positive_score_quantiles"]
+__all__ = [
+    "QUANTILE_LEVELS",
+    "add_score_quantiles",
+    "main",
+    "positive_score_quantiles",
+    "sample_tiles",
+    "score_quantile_meta",
+    "tile_scores",
+]
 
 QUANTILE_LEVELS = np.linspace(0.0, 1.0, 101)
 """The levels (fractions) at which ``positive_score_quantiles`` are stored."""
 
 
+def sample_tiles(data: TrainingData, min_points: int, max_tiles: int, seed: int = 0) -> list[int]:
+    """Sorted indices of up to ``max_tiles`` tiles of ``data`` that hold positives and at least
+    ``min_points`` points, drawn without replacement with ``seed``.
+
+    Raises:
+        ValueError: ``max_tiles < 1``, or no such tile.
+    """
+    if max_tiles < 1:
+        raise ValueError(f"max_tiles must be >= 1, got {max_tiles}")
+    candidates = [
+        i for i, t in enumerate(data.tiles) if t.positive.any() and len(t.points) >= min_points
+    ]
+    if not candidates:
+        raise ValueError(f"dataset {data.folder} has no tile with positives large enough")
+    rng = np.random.default_rng(seed)
+    size = min(max_tiles, len(candidates))
+    return sorted(int(i) for i in rng.choice(candidates, size=size, replace=False))
+
+
+def tile_scores(predictor: Predictor, data: TrainingData, index: int) -> np.ndarray:
+    """(N,) normal score of every point of tile ``index``, the tile run through the network
+    whole (centred), as :func:`scate_model.evaluate.evaluate` runs the eval tiles."""
+    points = data.tiles[index].points
+    return predictor.score(predictor.features(points - points.mean(axis=0))).cpu().numpy()
+
+
 def positive_score_quantiles(
     checkpoint: Checkpoint, data: TrainingData, *, max_tiles: int = 8, seed: int = 0
 ) -> tuple[np.ndarray, list[int]]:
-    """(101,) quantiles of the normal score over the positives of up to ``max_tiles`` tiles of
-    ``data`` (drawn with ``seed`` among the tiles that hold positives), and the tile indices.
+    """(101,) quantiles of the normal score over the positives of the tiles
+    :func:`sample_tiles` draws, and those tile indices.
 
     Raises:
-        ValueError: the dataset is for another vehicle than the checkpoint, or
-            ``max_tiles < 1``.
+        ValueError: the dataset is for another vehicle than the checkpoint, ``max_tiles < 1``,
+            or no tile with positives.
     """
-    from scate_model.predictor import Predictor
-
-    if max_tiles < 1:
-        raise ValueError(f"max_tiles must be >= 1, got {max_tiles}")
     if data.vehicle_name != checkpoint.vehicle:
         raise ValueError(
             f"dataset {data.folder} is of vehicle {data.vehicle_name!r}, the checkpoint of "
             f"{checkpoint.vehicle!r}: calibrate on the vehicle's own training data"
         )
     predictor = Predictor(checkpoint)
-    candidates = [
-        i
-        for i, t in enumerate(data.tiles)
-        if t.positive.any() and len(t.points) >= predictor.min_points
-    ]
-    if not candidates:
-        raise ValueError(f"dataset {data.folder} has no tile with positives large enough")
-    rng = np.random.default_rng(seed)
-    chosen = sorted(
-        int(i) for i in rng.choice(candidates, size=min(max_tiles, len(candidates)), replace=False)
-    )
-    scores = []
-    for i in chosen:
-        tile = data.tiles[i]
-        feats = predictor.features(tile.points - tile.points.mean(axis=0))
-        scores.append(predictor.score(feats).cpu().numpy()[tile.positive])
+    chosen = sample_tiles(data, predictor.min_points, max_tiles, seed)
+    scores = [tile_scores(predictor, data, i)[data.tiles[i].positive] for i in chosen]
     return np.quantile(np.concatenate(scores), QUANTILE_LEVELS), chosen
+
+
+def score_quantile_meta(
+    checkpoint: Checkpoint, data: TrainingData, *, max_tiles: int = 8, seed: int = 0
+) -> dict[str, Any]:
+    """The two metadata entries (module docstring) for ``checkpoint`` on ``data``."""
+    q, tiles = positive_score_quantiles(checkpoint, data, max_tiles=max_tiles, seed=seed)
+    return {
+        "positive_score_quantiles": [float(v) for v in q],
+        "positive_score_quantiles_data": {
+            "folder": str(data.folder),
+            "manifest_sha256": manifest_hash(data.manifest),
+            "tiles": tiles,
+        },
+    }
 
 
 def add_score_quantiles(
@@ -83,16 +116,9 @@ def add_score_quantiles(
     """Measure :func:`positive_score_quantiles` for the checkpoint at ``path`` and write them
     into its metadata (atomically; weights, config and training state unchanged)."""
     ckpt = load_checkpoint(path)
-    q, tiles = positive_score_quantiles(ckpt, data, max_tiles=max_tiles, seed=seed)
-    meta = dict(ckpt.meta)
-    meta["positive_score_quantiles"] = [float(v) for v in q]
-    meta["positive_score_quantiles_data"] = {
-        "folder": str(data.folder),
-        "manifest_sha256": manifest_hash(data.manifest),
-        "tiles": tiles,
-    }
+    meta = {**ckpt.meta, **score_quantile_meta(ckpt, data, max_tiles=max_tiles, seed=seed)}
     save_checkpoint(path, Checkpoint(ckpt.config, meta, ckpt.model, ckpt.train_state))
-    return q
+    return np.asarray(meta["positive_score_quantiles"])
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -37,7 +37,7 @@ import torch
 import torch.nn.functional as F
 
 from scate_gym.collect.dataset import atomic_write_bytes
-from scate_model.calibrate import positive_score_quantiles
+from scate_model.calibrate import score_quantile_meta
 from scate_model.checkpoint import (
     Checkpoint,
     CheckpointError,
@@ -511,13 +511,7 @@ def train(
         calibrate_radius(net, config, data, rng, device)
     final = snapshot(config.steps, with_state=False)
     # label-free operating points for a navigator (scate_model.calibrate); weights unchanged
-    quantiles, tiles = positive_score_quantiles(final, data)
-    final.meta["positive_score_quantiles"] = [float(v) for v in quantiles]
-    final.meta["positive_score_quantiles_data"] = {
-        "folder": str(data.folder),
-        "manifest_sha256": data_hash,
-        "tiles": tiles,
-    }
+    final.meta.update(score_quantile_meta(final, data))
     if out is not None:
         save_checkpoint(out / "model.pt", final)
         _write_csv(out / "losses.csv", history)
