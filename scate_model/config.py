@@ -158,6 +158,14 @@ class TrainConfig:
     """soft_svdd: fraction of positives allowed outside the sphere."""
     radius_warmup_steps: int = 100
     """soft_svdd: R is fixed at the (1 - nu) quantile after these steps, then every 50."""
+    svdd_warmup_steps: int = 0
+    """scate and svdd: the SVDD term is off for this many steps and C_p is fixed only after them,
+    at the normalised mean embedding of that step's positives (Ruff et al. 2018 fix the centre
+    after pre-training, not at initialisation). 0 (default): C_p from the first batch and SVDD
+    from step 0. Measured with the two-view config (``scate_2v.toml`` + 100 warm-up steps, seed
+    0): the clustering collapses without any SVDD term too (compact car: CE at log K from step
+    50, every embedding equidistant from the 8 prototypes), and the eval AUROCs were 0.249
+    (compact car) and 0.549 (6x6), against 0.428 and 0.477 without the warm-up: no help."""
     class_prior: float = 0.5
     """nnpu: pi, the class prior of positives among unlabeled points (paper: 0.5)."""
     nnpu_beta: float = 0.0
@@ -186,6 +194,11 @@ class TrainConfig:
             raise ValueError(f"nu must be in (0, 1], got {self.nu}")
         if not 0 < self.class_prior < 1:
             raise ValueError(f"class_prior must be in (0, 1), got {self.class_prior}")
+        if not 0 <= self.svdd_warmup_steps < self.steps:
+            raise ValueError(
+                f"svdd_warmup_steps must be in [0, steps={self.steps}), got "
+                f"{self.svdd_warmup_steps}"
+            )
         if not 0.0 <= self.ema_decay < 1.0:
             raise ValueError(f"ema_decay must be in [0, 1), got {self.ema_decay}")
         lo, hi = self.scale_range

@@ -225,12 +225,15 @@ def compute_losses(
     else:
         z = net.embed(x)
         zp = z[pos]
-        if not bool(net.centre_set):
+        warm = config.method != "soft_svdd" and step < config.svdd_warmup_steps
+        if not bool(net.centre_set) and not warm:
             with torch.no_grad():
                 net.centre.copy_(F.normalize(zp.mean(dim=0), dim=0))
                 net.centre_set.fill_(True)
         d2 = squared_distance(zp, net.centre)
-        if config.method == "soft_svdd":
+        if warm:
+            svdd = zero  # no SVDD term and no C_p yet (svdd_warmup_steps)
+        elif config.method == "soft_svdd":
             if step >= config.radius_warmup_steps and step % 50 == 0:
                 with torch.no_grad():
                     net.radius2.copy_(torch.quantile(d2.detach(), 1.0 - config.nu))

@@ -243,6 +243,22 @@ def test_predictor_encodes_any_cloud_and_queries_the_head(synthetic_dataset: Pat
         pred.wheel_force(feats[:2], torch.ones(2), torch.zeros(2), torch.tensor([0, 7]))
 
 
+def test_svdd_warmup_places_the_centre_only_after_it(synthetic_dataset: Path) -> None:
+    data = TrainingData(synthetic_dataset)
+    config = tiny_config(steps=6, svdd_warmup_steps=3)
+    batch = make_batch(_crops(data, config, 2))
+    net = build_model(config, data.num_wheels, seed=0)
+    for step in range(3):
+        losses = compute_losses(net, config, batch, step)
+        assert float(losses["svdd"]) == 0.0 and float(losses["ce"]) > 0.0
+        assert not bool(net.centre_set) and float(net.centre.abs().sum()) == 0.0
+    losses = compute_losses(net, config, batch, 3)
+    assert bool(net.centre_set) and abs(float(net.centre.norm()) - 1.0) < 1e-5
+    assert float(losses["svdd"]) > 0.0
+    with pytest.raises(ValueError, match="svdd_warmup_steps"):
+        tiny_config(steps=6, svdd_warmup_steps=6)
+
+
 def test_two_view_scate_sees_the_same_points_differently(synthetic_dataset: Path) -> None:
     from scate_model.train import second_view
 
