@@ -85,6 +85,14 @@ class ModelConfig:
     batch itself. Measured on the suv's train data (250 steps): with stored labels the initial,
     nearly identical embeddings got random labels the network could not fit, CE stayed at the
     entropy of the shares and the embedding collapsed onto C_p; the default did not collapse."""
+    freeze_prototypes: bool = False
+    """ScaTE, an option: the K (or K - 1) free prototypes stay at their random initial unit
+    vectors instead of being learned. Learned prototypes can gather so that one point of the
+    sphere has the posterior of the Sinkhorn marginals (measured: the CE settles at the
+    entropy of the marginals, every embedding on that point, the collapse); fixed random
+    prototypes in ``embed_dim`` dimensions are nearly orthogonal to C_p, so with
+    ``centre_prototype`` the positives, held at C_p by the SVDD term, cannot share the
+    unlabeled points' posterior and the network has to tell them apart."""
     centre_share: float = 0.5
     """With ``centre_prototype``: the share of the unlabeled points Sinkhorn assigns to C_p
     (the other K - 1 prototypes split the rest equally). Plain equipartition (1 / K) would push

@@ -69,7 +69,11 @@ class ScaTENet(nn.Module):
         if method == "scate":
             dim = config.embed_dim if config.cluster_features == "embedding" else d
             free = config.num_prototypes - (1 if self.uses_centre_prototype else 0)
-            self.prototypes = nn.Parameter(torch.randn(free, dim) / math.sqrt(dim))
+            init = torch.randn(free, dim) / math.sqrt(dim)
+            if config.freeze_prototypes:
+                self.register_buffer("prototypes", init)  # same state_dict key, not learned
+            else:
+                self.prototypes = nn.Parameter(init)
         self.register_buffer("centre", torch.zeros(config.embed_dim))
         self.register_buffer("radius2", torch.tensor(2.0))
         self.register_buffer("centre_set", torch.tensor(False))

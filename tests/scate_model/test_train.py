@@ -259,6 +259,26 @@ def test_svdd_warmup_places_the_centre_only_after_it(synthetic_dataset: Path) ->
         tiny_config(steps=6, svdd_warmup_steps=6)
 
 
+def test_frozen_prototypes_stay_put_and_round_trip(synthetic_dataset: Path, tmp_path: Path):
+    data = TrainingData(synthetic_dataset)
+    model = dataclasses.replace(
+        TINY_MODEL, centre_prototype=True, freeze_prototypes=True, views=2, assignment="soft"
+    )
+    config = tiny_config(steps=4, model=model)
+    assert "prototypes" not in dict(build_model(config, data.num_wheels, 0).named_parameters())
+    ck = train(config, data, generator=torch.Generator().manual_seed(0), progress=False)
+    # train() seeds the model with the generator's first draw: rebuild that initial model
+    seed = torch.randint(0, 2**62, (2,), generator=torch.Generator().manual_seed(0)).tolist()[0]
+    init = build_model(config, data.num_wheels, seed).state_dict()
+    assert torch.equal(init["prototypes"], ck.model["prototypes"])  # never moved
+    assert not torch.equal(init["classifier.0.weight"], ck.model["classifier.0.weight"])
+    save_checkpoint(tmp_path / "f.pt", ck)
+    loaded = load_checkpoint(tmp_path / "f.pt")
+    net = build_model(loaded.config, data.num_wheels, seed=1)
+    net.load_state_dict(loaded.model)
+    assert torch.equal(net.prototypes, ck.model["prototypes"])
+
+
 def test_two_view_scate_sees_the_same_points_differently(synthetic_dataset: Path) -> None:
     from scate_model.train import second_view
 
