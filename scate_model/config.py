@@ -93,6 +93,10 @@ class ModelConfig:
     prototypes in ``embed_dim`` dimensions are nearly orthogonal to C_p, so with
     ``centre_prototype`` the positives, held at C_p by the SVDD term, cannot share the
     unlabeled points' posterior and the network has to tell them apart."""
+    prototype_freeze_steps: int = 0
+    """ScaTE, an option: the learned prototypes get no update for this many first steps (SwAV
+    freezes its prototypes during the first epoch), so that the embedding spreads against the
+    random ones before they can gather; 0 (default): learned from step 0."""
     centre_share: float = 0.5
     """With ``centre_prototype``: the share of the unlabeled points Sinkhorn assigns to C_p
     (the other K - 1 prototypes split the rest equally). Plain equipartition (1 / K) would push
@@ -125,6 +129,10 @@ class ModelConfig:
                 raise ValueError(f"{name} must be in [0, 1), got {getattr(self, name)}")
         if self.views not in (1, 2):
             raise ValueError(f"views must be 1 or 2, got {self.views}")
+        if self.prototype_freeze_steps < 0:
+            raise ValueError(
+                f"prototype_freeze_steps must be >= 0, got {self.prototype_freeze_steps}"
+            )
         if not 0 < self.centre_share < 1:
             raise ValueError(f"centre_share must be in (0, 1), got {self.centre_share}")
         if not 0 <= self.radius_quantile < 1:

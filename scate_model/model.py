@@ -83,6 +83,11 @@ class ScaTENet(nn.Module):
         c = self.config
         return self.method == "scate" and c.centre_prototype and c.cluster_features == "embedding"
 
+    @property
+    def prototypes_learned(self) -> bool:
+        """Whether ``prototypes`` is a learned parameter (ScaTE without ``freeze_prototypes``)."""
+        return isinstance(getattr(self, "prototypes", None), nn.Parameter)
+
     def cluster_prototypes(self) -> torch.Tensor:
         """(K, D) unit prototypes; row 0 is C_p when ``centre_prototype``."""
         free = F.normalize(self.prototypes, dim=1)

@@ -379,6 +379,21 @@ def plot_losses(history: list[list[float]], path: Path, title: str) -> None:
     atomic_write_bytes(path, buf.getvalue())
 
 
+def final_objective(losses_csv: str | Path, window: int = 50) -> float:
+    """Mean classification objective (``cls`` column: SVDD + clustering CE for scate) over the
+    last ``window`` steps of a run's ``losses.csv``; what ``scate-train --restarts`` minimises.
+
+    Raises:
+        ValueError: the file has no ``cls`` column or no rows.
+    """
+    with open(losses_csv, newline="") as f:
+        rows = list(csv.DictReader(f))
+    if not rows or "cls" not in rows[0]:
+        raise ValueError(f"{losses_csv} has no rows or no 'cls' column")
+    tail = [float(r["cls"]) for r in rows[-window:]]
+    return sum(tail) / len(tail)
+
+
 @torch.no_grad()
 def _ema_update(ema: dict[str, torch.Tensor], net: torch.nn.Module, decay: float) -> None:
     """``ema = decay * ema + (1 - decay) * weights`` for floating tensors; others copied."""
@@ -492,6 +507,8 @@ def train(
                 clusters.store(crops, positive, losses["labels_u"].cpu().numpy(), step)
             optimiser.zero_grad(set_to_none=True)
             losses["total"].backward()
+            if step < config.model.prototype_freeze_steps and net.prototypes_learned:
+                net.prototypes.grad = None  # Adam skips a parameter without a gradient
             optimiser.step()
             if ema is not None:
                 _ema_update(ema, net, config.ema_decay)

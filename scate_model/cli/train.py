@@ -5,11 +5,18 @@
 Writes the checkpoint to ``--out`` (weights and metadata only) and its run folder next to it
 (``--work``, default ``<out>.run/``): ``last.pt`` (resumable: rerun the same command after an
 interruption and it continues), ``losses.csv`` and ``losses.png``.
+
+With ``--restarts N`` it trains seeds ``seed .. seed + N - 1`` (each in ``<work>/seed<S>/``,
+each resumable) and keeps the run whose classification objective (``cls``: SVDD + clustering
+CE for scate, the method's own loss otherwise), averaged over the last 50 steps, is lowest: a
+restart rule that reads no label, as k-means keeps the restart of lowest inertia. The choice
+and every seed's objective go to ``<work>/restarts.json`` and the checkpoint's metadata.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import shutil
 import sys
 import time
@@ -27,6 +34,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--work", help="run folder (default: <out>.run)")
     p.add_argument("--steps", type=int, help="override the config's steps")
     p.add_argument("--seed", type=int, help="override the config's seed")
+    p.add_argument(
+        "--restarts",
+        type=int,
+        default=1,
+        help="train this many seeds from --seed on and keep the lowest final objective (1)",
+    )
     p.add_argument("--device", default="cpu", help="cpu (default) or cuda")
     p.add_argument("--threads", type=int, help="torch CPU threads (default: torch's choice)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -61,27 +74,55 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, DatasetError, DataError) as exc:
         print(f"scate-train: {exc}", file=sys.stderr)
         return 2
+    if args.restarts < 1:
+        print(f"scate-train: --restarts must be >= 1, got {args.restarts}", file=sys.stderr)
+        return 2
     work = Path(args.work) if args.work else out.with_suffix(".run")
     print(
         f"{config.method} on {data.vehicle_name}: {data.num_points} points, "
         f"{data.num_positive} positive, {len(data.tiles)} tiles; run folder {work}"
     )
     start = time.perf_counter()
+    runs = []
     try:
-        train(
-            config,
-            data,
-            generator=torch.Generator().manual_seed(config.seed),
-            out_dir=work,
-            device=args.device,
-            progress=not args.quiet,
-        )
+        for seed in range(config.seed, config.seed + args.restarts):
+            run_config = config.replace(seed=seed)
+            run_dir = work if args.restarts == 1 else work / f"seed{seed}"
+            checkpoint = train(
+                run_config,
+                data,
+                generator=torch.Generator().manual_seed(seed),
+                out_dir=run_dir,
+                device=args.device,
+                progress=not args.quiet,
+            )
+            runs.append((seed, run_dir, checkpoint))
     except (CheckpointError, DataError) as exc:
         print(f"scate-train: {exc}", file=sys.stderr)
         return 2
+    model = work / "model.pt"
+    if args.restarts > 1:
+        from scate_gym.collect.dataset import atomic_write_bytes
+        from scate_model.checkpoint import save_checkpoint
+        from scate_model.train import final_objective
+
+        scores = [final_objective(run_dir / "losses.csv") for _, run_dir, _ in runs]
+        best = min(range(len(runs)), key=lambda i: scores[i])
+        seed, run_dir, checkpoint = runs[best]
+        record = {
+            "rule": "lowest mean cls (classification objective) over the last 50 steps",
+            "objective": {str(s): round(v, 6) for (s, _, _), v in zip(runs, scores, strict=True)},
+            "selected_seed": seed,
+        }
+        for s_, v in zip(runs, scores, strict=True):
+            print(f"  seed {s_[0]}: final objective {v:.4f}")
+        print(f"  kept seed {seed}")
+        checkpoint.meta["restarts"] = record
+        atomic_write_bytes(work / "restarts.json", (json.dumps(record, indent=2) + "\n").encode())
+        save_checkpoint(model, checkpoint)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.tmp")
-    shutil.copyfile(work / "model.pt", tmp)
+    shutil.copyfile(model, tmp)
     tmp.replace(out)
     print(
         f"wrote {out} ({out.stat().st_size / 1024:.0f} KiB) in {time.perf_counter() - start:.0f} s"

@@ -89,3 +89,39 @@ def test_train_and_eval_commands(small_dataset: Path, tmp_path: Path, capsys) ->
     assert "stpes" in capsys.readouterr().err
     assert train_cli.main(["--data", str(tmp_path), "--method", "scate", "--out", str(ckpt)]) == 2
     assert "not a scate-collect dataset" in capsys.readouterr().err
+
+
+def test_train_restarts_keep_the_lowest_final_objective(small_dataset: Path, tmp_path: Path):
+    from scate_model.checkpoint import load_checkpoint
+    from scate_model.train import final_objective
+
+    config = tmp_path / "c.toml"
+    config.write_text(
+        "steps = 3\nbatch_size = 2\ncrop_points = 1024\n"
+        "[model]\nwidths = [8, 16, 32]\nk_neighbours = 8\nfeature_dim = 16\nembed_dim = 8\n"
+    )
+    ckpt, work = tmp_path / "scate.pt", tmp_path / "run"
+    argv = ["--data", str(small_dataset), "--method", "scate", "--out", str(ckpt)]
+    argv += ["--config", str(config), "--work", str(work), "--seed", "5", "--quiet"]
+    assert train_cli.main([*argv, "--restarts", "2"]) == 0
+    scores = {s: final_objective(work / f"seed{s}" / "losses.csv") for s in (5, 6)}
+    record = json.loads((work / "restarts.json").read_text())
+    best = min(scores, key=scores.get)
+    assert record["selected_seed"] == best and set(record["objective"]) == {"5", "6"}
+    kept, run = load_checkpoint(ckpt), load_checkpoint(work / f"seed{best}" / "model.pt")
+    assert kept.meta["restarts"] == record and kept.config.seed == best
+    assert all(torch.equal(kept.model[k], run.model[k]) for k in run.model)
+    assert train_cli.main([*argv, "--restarts", "0"]) == 2
+
+
+def test_final_objective_is_the_mean_cls_of_the_last_steps(tmp_path: Path) -> None:
+    from scate_model.train import final_objective
+
+    path = tmp_path / "losses.csv"
+    rows = ["step,total,reg,cls,svdd,ce,lr"] + [f"{i},0,0,{i},0,0,0.01" for i in range(60)]
+    path.write_text("\n".join(rows) + "\n")
+    assert final_objective(path) == sum(range(10, 60)) / 50
+    assert final_objective(path, window=5) == sum(range(55, 60)) / 5
+    path.write_text("step,total\n")
+    with pytest.raises(ValueError, match="cls"):
+        final_objective(path)

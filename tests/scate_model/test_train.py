@@ -279,6 +279,17 @@ def test_frozen_prototypes_stay_put_and_round_trip(synthetic_dataset: Path, tmp_
     assert torch.equal(net.prototypes, ck.model["prototypes"])
 
 
+def test_prototype_freeze_steps_hold_the_prototypes_then_learn_them(synthetic_dataset: Path):
+    data = TrainingData(synthetic_dataset)
+    seed = torch.randint(0, 2**62, (2,), generator=torch.Generator().manual_seed(0)).tolist()[0]
+    for steps, moved in ((2, False), (4, True)):
+        model = dataclasses.replace(TINY_MODEL, prototype_freeze_steps=2)
+        config = tiny_config(steps=steps, model=model)
+        ck = train(config, data, generator=torch.Generator().manual_seed(0), progress=False)
+        init = build_model(config, data.num_wheels, seed).state_dict()["prototypes"]
+        assert torch.equal(init, ck.model["prototypes"]) is not moved
+
+
 def test_two_view_scate_sees_the_same_points_differently(synthetic_dataset: Path) -> None:
     from scate_model.train import second_view
 
