@@ -3,7 +3,8 @@
 Run (with the package installed)::
 
     python benchmarks/perf/model.py [--data data/train/suv] [--points 65536] [--repeats 5] \
-        [--train-steps 20] [--config benchmarks/configs/model/scate.toml] [--json FILE]
+        [--train-steps 20] [--config benchmarks/configs/model/scate.toml] [--restarts 2] \
+        [--json FILE]
 
 - ``inference``: ``Predictor.features`` + ``score`` on a cloud of ``--points`` points cut from
   the dataset (the nearest points to a driven-path sample, at the map's 0.1 m voxels), split
@@ -11,9 +12,10 @@ Run (with the package installed)::
   (``forward_s``), at 1 and at 2 torch threads; the target is 0.1 s in total (10 Hz). The
   ratio ``2 threads / 1 thread`` is the peer comparison made in the same run.
 - ``training``: seconds per optimiser step of the config (batch of crops, neighbour indices,
-  forward, backward) over ``--train-steps`` steps after 2 untimed ones, and that times the
-  config's ``steps``: the training time of one method; a vehicle's four methods take four times
-  that (target: at most 20 minutes per model on two cores).
+  forward, backward; both views when the config has two) over ``--train-steps`` steps after 2
+  untimed ones, and that times the config's ``steps`` times ``--restarts`` (the seeds
+  ``scate-train --restarts`` trains): the training time of one model (target: at most 20
+  minutes per model on two cores).
 
 Other processes slow every figure; the load average before and after is reported.
 """
@@ -37,7 +39,7 @@ from scate_model.config import TrainConfig, load_train_config
 from scate_model.data import TrainingData
 from scate_model.neighbours import build_levels, collate
 from scate_model.predictor import Predictor
-from scate_model.train import build_model, compute_losses, draw_crops, make_batch
+from scate_model.train import build_model, compute_losses, draw_crops, make_batch, second_view
 
 
 def _cloud(data: TrainingData, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -82,7 +84,9 @@ def bench_inference(pred: Predictor, cloud: np.ndarray, repeats: int, threads: i
     }
 
 
-def bench_training(config: TrainConfig, data: TrainingData, steps: int, threads: int) -> dict:
+def bench_training(
+    config: TrainConfig, data: TrainingData, steps: int, threads: int, restarts: int = 1
+) -> dict:
     torch.set_num_threads(threads)
     net = build_model(config, data.num_wheels, seed=0)
     opt = torch.optim.Adam(net.parameters(), lr=config.lr)
@@ -90,7 +94,10 @@ def bench_training(config: TrainConfig, data: TrainingData, steps: int, threads:
     times = []
     for step in range(steps + 2):
         t0 = time.perf_counter()
-        batch = make_batch(draw_crops(data, config, rng))
+        crops = draw_crops(data, config, rng)
+        batch = make_batch(crops)
+        if config.method == "scate" and config.model.views == 2:
+            batch.second_view = second_view(crops, config, rng)  # as train() does
         losses = compute_losses(net, config, batch, step)
         opt.zero_grad()
         losses["total"].backward()
@@ -103,8 +110,8 @@ def bench_training(config: TrainConfig, data: TrainingData, steps: int, threads:
         "method": config.method,
         "s_per_step": per_step,
         "config_steps": config.steps,
-        "train_time_min": per_step * config.steps / 60.0,
-        "four_methods_min": 4 * per_step * config.steps / 60.0,
+        "restarts": restarts,
+        "train_time_min": restarts * per_step * config.steps / 60.0,
     }
 
 
@@ -116,6 +123,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--points", type=int, default=65536)
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--train-steps", type=int, default=20)
+    p.add_argument("--restarts", type=int, default=1, help="scate-train --restarts of the model")
     p.add_argument("--json", type=Path)
     args = p.parse_args(argv)
     config = load_train_config(args.config) if args.config else TrainConfig()
@@ -134,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
     pred = Predictor(Checkpoint(config, meta, net.state_dict()))
     cloud = _cloud(data, args.points, np.random.default_rng(0))
     inference = [bench_inference(pred, cloud, args.repeats, t) for t in (1, 2)]
-    training = [bench_training(config, data, args.train_steps, t) for t in (1, 2)]
+    training = [bench_training(config, data, args.train_steps, t, args.restarts) for t in (1, 2)]
     load_after = os.getloadavg()
     result = {
         **run_header(argv, packages=("torch", "scipy")),
@@ -156,12 +164,11 @@ def main(argv: list[str] | None = None) -> int:
             f"{r['threads']:7d}  {r['neighbours_s']:14.3f}  {r['forward_s']:11.3f}  "
             f"{r['total_s']:9.3f}  {r['hz']:4.1f}"
         )
-    print("threads  s/step   one model [min]  four methods [min]   (target 20 min per model)")
+    print(
+        f"threads  s/step   one model, {args.restarts} restart(s) [min]   (target 20 min per model)"
+    )
     for r in training:
-        print(
-            f"{r['threads']:7d}  {r['s_per_step']:6.3f}   {r['train_time_min']:15.1f}  "
-            f"{r['four_methods_min']:18.1f}"
-        )
+        print(f"{r['threads']:7d}  {r['s_per_step']:6.3f}   {r['train_time_min']:15.1f}")
     print(f"load average before {load_before[0]:.2f}, after {load_after[0]:.2f}")
     if args.json:
         write_json_atomic(args.json, result)
