@@ -72,12 +72,16 @@ class ModelConfig:
     """ScaTE, an option: the positive centre C_p is also one of the K prototypes the unlabeled
     points are clustered onto (with the share ``centre_share``; the other K - 1 are learned).
     Default (the paper): K free prototypes, C_p only in the SVDD term. Measured on the suv
-    (train data, eval scene): AUROC 0.89 after 250 steps but 0.19 after 600, the obstacles
-    filling C_p's share; unstable, so off by default."""
+    (train data, eval scene), one view: AUROC 0.89 after 250 steps but 0.19 after 600, the
+    obstacles filling C_p's share. With ``views = 2`` and soft codes (the shipped
+    ``benchmarks/configs/model/scate.toml``, 250 steps) the runs that do not collapse reach
+    0.958-0.984 on all three vehicles; half the seeds collapse, which ``scate-train
+    --restarts`` detects from the objective. Off by default (the paper's layout)."""
     views: int = 1
     """ScaTE, an option: 2 clusters two augmentations of each crop (another rotation, scale and
     random sub-sampling of the same points) and takes the CE targets of one view from the
-    Sinkhorn codes of the other (SwAV's swapped prediction); 1 (default) as the paper."""
+    Sinkhorn codes of the other (SwAV's swapped prediction); 1 (default) as the paper. The
+    shipped ScaTE config uses 2, with ``centre_prototype``."""
     relabel_every: int = 0
     """ScaTE self-labelling as in SeLa (the paper's clustering reference), an option: a new
     label is drawn from the point's Sinkhorn row the first time it is seen and kept for this
@@ -92,11 +96,14 @@ class ModelConfig:
     entropy of the marginals, every embedding on that point, the collapse); fixed random
     prototypes in ``embed_dim`` dimensions are nearly orthogonal to C_p, so with
     ``centre_prototype`` the positives, held at C_p by the SVDD term, cannot share the
-    unlabeled points' posterior and the network has to tell them apart."""
+    unlabeled points' posterior and the network has to tell them apart. Measured with the
+    shipped config + this option (seed 0): no collapse (CE about 1.0), but the embedding
+    separates little: AUROC 0.789 / 0.829 / 0.460 (compact car / suv / 6x6). Off by default."""
     prototype_freeze_steps: int = 0
     """ScaTE, an option: the learned prototypes get no update for this many first steps (SwAV
     freezes its prototypes during the first epoch), so that the embedding spreads against the
-    random ones before they can gather; 0 (default): learned from step 0."""
+    random ones before they can gather; 0 (default): learned from step 0. Trained once (suv,
+    seed 0, 100 steps frozen: final objective 1.147, below a collapse's 1.666), not evaluated."""
     centre_share: float = 0.5
     """With ``centre_prototype``: the share of the unlabeled points Sinkhorn assigns to C_p
     (the other K - 1 prototypes split the rest equally). Plain equipartition (1 / K) would push
