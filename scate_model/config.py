@@ -186,8 +186,8 @@ class TrainConfig:
     at the normalised mean embedding of that step's positives (Ruff et al. 2018 fix the centre
     after pre-training, not at initialisation). 0 (default): C_p from the first batch and SVDD
     from step 0. Measured with the two-view config (``scate_2v.toml`` + 100 warm-up steps, seed
-    0): the clustering collapses without any SVDD term too (compact car: CE at log K from step
-    50, every embedding equidistant from the 8 prototypes), and the eval AUROCs were 0.249
+    0): the clustering collapses without any SVDD term too (compact car: CE within 0.006 of
+    log K from step 50 on), and the eval AUROCs were 0.249
     (compact car) and 0.549 (6x6), against 0.428 and 0.477 without the warm-up: no help."""
     class_prior: float = 0.5
     """nnpu: pi, the class prior of positives among unlabeled points (paper: 0.5)."""

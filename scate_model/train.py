@@ -59,7 +59,7 @@ from scate_model.model import ScaTENet
 from scate_model.neighbours import build_levels, collate
 from scate_model.randlanet import Levels
 
-__all__ = ["LOSS_COLUMNS", "Batch", "build_model", "compute_losses", "make_batch", "train"]
+__all__ = ["LOSS_COLUMNS", "Batch", "build_model", "compute_losses", "make_batch", "train", "training_batch"]
 
 LOSS_COLUMNS = ("step", "total", "reg", "cls", "svdd", "ce", "lr")
 
@@ -158,6 +158,21 @@ def second_view(crops: list[Crop], config: TrainConfig, rng: np.random.Generator
             )
         )
     return collate(views)
+
+
+def training_batch(
+    crops: list[Crop],
+    config: TrainConfig,
+    rng: np.random.Generator,
+    stored: list[np.ndarray] | None = None,
+) -> Batch:
+    """The batch one training step sees: ``crops`` (with their stored cluster labels, if any)
+    and, for ScaTE with ``views = 2``, a second augmentation of the same points drawn from
+    ``rng``."""
+    batch = make_batch(crops, stored)
+    if config.method == "scate" and config.model.views == 2:
+        batch.second_view = second_view(crops, config, rng)
+    return batch
 
 
 def draw_crops(data: TrainingData, config: TrainConfig, rng: np.random.Generator) -> list[Crop]:
@@ -497,10 +512,7 @@ def train(
                 group["lr"] = lr_at(step)
             crops = draw_crops(data, config, rng)
             stored = None if clusters is None else [clusters.current(c, step) for c in crops]
-            batch = make_batch(crops, stored)
-            if config.method == "scate" and config.model.views == 2:
-                batch.second_view = second_view(crops, config, rng)
-            batch = batch.to(device)
+            batch = training_batch(crops, config, rng, stored).to(device)
             losses = compute_losses(net, config, batch, step, dropout_gen)
             if clusters is not None and "labels_u" in losses:
                 positive = np.stack([c.positive for c in crops])

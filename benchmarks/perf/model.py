@@ -39,7 +39,7 @@ from scate_model.config import TrainConfig, load_train_config
 from scate_model.data import TrainingData
 from scate_model.neighbours import build_levels, collate
 from scate_model.predictor import Predictor
-from scate_model.train import build_model, compute_losses, draw_crops, make_batch, second_view
+from scate_model.train import build_model, compute_losses, draw_crops, training_batch
 
 
 def _cloud(data: TrainingData, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -94,10 +94,7 @@ def bench_training(
     times = []
     for step in range(steps + 2):
         t0 = time.perf_counter()
-        crops = draw_crops(data, config, rng)
-        batch = make_batch(crops)
-        if config.method == "scate" and config.model.views == 2:
-            batch.second_view = second_view(crops, config, rng)  # as train() does
+        batch = training_batch(draw_crops(data, config, rng), config, rng)
         losses = compute_losses(net, config, batch, step)
         opt.zero_grad()
         losses["total"].backward()

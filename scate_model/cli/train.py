@@ -106,16 +106,17 @@ def main(argv: list[str] | None = None) -> int:
         from scate_model.checkpoint import save_checkpoint
         from scate_model.train import final_objective
 
-        scores = [final_objective(run_dir / "losses.csv") for _, run_dir, _ in runs]
+        window = 50
+        scores = [final_objective(run_dir / "losses.csv", window) for _, run_dir, _ in runs]
         best = min(range(len(runs)), key=lambda i: scores[i])
-        seed, run_dir, checkpoint = runs[best]
+        seed, _, checkpoint = runs[best]
         record = {
-            "rule": "lowest mean cls (classification objective) over the last 50 steps",
-            "objective": {str(s): round(v, 6) for (s, _, _), v in zip(runs, scores, strict=True)},
+            "rule": f"lowest mean cls (classification objective) over the last {window} steps",
+            "objective": {str(r[0]): round(v, 6) for r, v in zip(runs, scores, strict=True)},
             "selected_seed": seed,
         }
-        for s_, v in zip(runs, scores, strict=True):
-            print(f"  seed {s_[0]}: final objective {v:.4f}")
+        for s_, v in record["objective"].items():
+            print(f"  seed {s_}: final objective {v:.4f}")
         print(f"  kept seed {seed}")
         checkpoint.meta["restarts"] = record
         atomic_write_bytes(work / "restarts.json", (json.dumps(record, indent=2) + "\n").encode())

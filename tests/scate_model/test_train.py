@@ -259,6 +259,12 @@ def test_svdd_warmup_places_the_centre_only_after_it(synthetic_dataset: Path) ->
         tiny_config(steps=6, svdd_warmup_steps=6)
 
 
+def _init_seed(generator_seed: int) -> int:
+    """The seed ``train`` builds its model from: the first draw of its generator."""
+    generator = torch.Generator().manual_seed(generator_seed)
+    return torch.randint(0, 2**62, (2,), generator=generator).tolist()[0]
+
+
 def test_frozen_prototypes_stay_put_and_round_trip(synthetic_dataset: Path, tmp_path: Path):
     data = TrainingData(synthetic_dataset)
     model = dataclasses.replace(
@@ -267,9 +273,7 @@ def test_frozen_prototypes_stay_put_and_round_trip(synthetic_dataset: Path, tmp_
     config = tiny_config(steps=4, model=model)
     assert "prototypes" not in dict(build_model(config, data.num_wheels, 0).named_parameters())
     ck = train(config, data, generator=torch.Generator().manual_seed(0), progress=False)
-    # train() seeds the model with the generator's first draw: rebuild that initial model
-    seed = torch.randint(0, 2**62, (2,), generator=torch.Generator().manual_seed(0)).tolist()[0]
-    init = build_model(config, data.num_wheels, seed).state_dict()
+    init = build_model(config, data.num_wheels, _init_seed(0)).state_dict()
     assert torch.equal(init["prototypes"], ck.model["prototypes"])  # never moved
     assert not torch.equal(init["classifier.0.weight"], ck.model["classifier.0.weight"])
     save_checkpoint(tmp_path / "f.pt", ck)
@@ -281,7 +285,7 @@ def test_frozen_prototypes_stay_put_and_round_trip(synthetic_dataset: Path, tmp_
 
 def test_prototype_freeze_steps_hold_the_prototypes_then_learn_them(synthetic_dataset: Path):
     data = TrainingData(synthetic_dataset)
-    seed = torch.randint(0, 2**62, (2,), generator=torch.Generator().manual_seed(0)).tolist()[0]
+    seed = _init_seed(0)
     for steps, moved in ((2, False), (4, True)):
         model = dataclasses.replace(TINY_MODEL, prototype_freeze_steps=2)
         config = tiny_config(steps=steps, model=model)

@@ -30,7 +30,7 @@ def test_shipped_suites_parse() -> None:
     assert paper.env_kwargs(random_jobs[0])["lidar"]["range_noise_std_m"] == pytest.approx(0.01)
     quick = load_suite("quick")
     assert 0 < len(quick.jobs()) < len(paper.jobs())
-    for name in suite_names():  # the ablation suites (fused, calibrated) parse too
+    for name in suite_names():  # every shipped ablation suite parses too
         assert load_suite(name).jobs(), name
 
 
