@@ -59,7 +59,15 @@ from scate_model.model import ScaTENet
 from scate_model.neighbours import build_levels, collate
 from scate_model.randlanet import Levels
 
-__all__ = ["LOSS_COLUMNS", "Batch", "build_model", "compute_losses", "make_batch", "train", "training_batch"]
+__all__ = [
+    "LOSS_COLUMNS",
+    "Batch",
+    "build_model",
+    "compute_losses",
+    "make_batch",
+    "train",
+    "training_batch",
+]
 
 LOSS_COLUMNS = ("step", "total", "reg", "cls", "svdd", "ce", "lr")
 
