@@ -80,7 +80,13 @@ class TraversabilityPredictor(Protocol):
         wheel: torch.Tensor,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """features (M, d), speed (M,) [m/s], heading (M,) world-frame yaw [rad], wheel (M,)
-        int64 index -> mean (M,), std (M,) of that wheel's peak vertical force [N]."""
+        int64 index -> mean (M,), std (M,) of that wheel's peak vertical force [N].
+
+        A predictor may also offer ``wheel_force_cells(cell_features (U, d), rows (M,),
+        speed, heading, wheel)``, the same as ``wheel_force(cell_features[rows], ...)`` but
+        free to share work between rows of one cell (the learned predictor computes its first
+        layer's feature half once per cell); :class:`~scate_model.navcost.ForceStability` uses
+        it when present."""
         ...
 
 
@@ -465,6 +471,18 @@ class CostMap:
     def features_at(self, index: torch.Tensor) -> torch.Tensor:
         """Query features ``(M, d)`` of flat cell indices ``(M,)`` (from :meth:`lookup`)."""
         return self.q_features.index_select(0, index.reshape(-1))
+
+    def distinct_cells(self, index: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The distinct flat cell indices ``cells (U,)`` (ascending) among ``index (M,)`` and
+        each entry's position in them, ``rows (M,)``: ``cells[rows] == index``. A mask over the
+        grid rather than a sort, so it costs O(M + n^2)."""
+        flat = index.reshape(-1)
+        used = torch.zeros(self.n * self.n, dtype=torch.bool)
+        used[flat] = True
+        cells = used.nonzero().squeeze(1)
+        position = torch.empty(self.n * self.n, dtype=torch.int64)
+        position[cells] = torch.arange(len(cells))
+        return cells, position.index_select(0, flat)
 
     def cell_centres(self) -> tuple[np.ndarray, np.ndarray]:
         """World x, y of every cell centre, each ``(n, n)`` [m]."""

@@ -183,10 +183,26 @@ class VehicleDynamics:
 
         Actions are clamped to [-1, 1]; leading dimensions other than one ``K`` also work.
         """
-        dt = self.dt_s
         x, y, yaw, v, steer = state.unbind(-1)
-        throttle = action[..., 0].clamp(-1.0, 1.0)
-        command = action[..., 1].clamp(-1.0, 1.0)
+        v_new, steer_new = self._speed_steer(v, steer, action[..., 0], action[..., 1])
+        yaw_rate, v_mid = self._yaw_rate(v, v_new, steer_new)
+        dt, r = self.dt_s, self.rear_x_m
+        yaw_new = yaw + yaw_rate * dt
+        yaw_mid = yaw + 0.5 * yaw_rate * dt
+        rear_x = x + r * torch.cos(yaw) + v_mid * dt * torch.cos(yaw_mid)
+        rear_y = y + r * torch.sin(yaw) + v_mid * dt * torch.sin(yaw_mid)
+        x_new = rear_x - r * torch.cos(yaw_new)
+        y_new = rear_y - r * torch.sin(yaw_new)
+        return torch.stack([x_new, y_new, yaw_new, v_new, steer_new], dim=-1)
+
+    def _speed_steer(
+        self, v: torch.Tensor, steer: torch.Tensor, throttle: torch.Tensor, command: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Speed [m/s] and steering angle [rad] after one period: they depend on the actions
+        and on each other, not on the pose."""
+        dt = self.dt_s
+        throttle = throttle.clamp(-1.0, 1.0)
+        command = command.clamp(-1.0, 1.0)
         # Steering: rate-limited toward the commanded angle.
         step = self.steer_rate_radps * dt
         steer_new = steer + (command * self.max_steer_rad - steer).clamp(-step, step)
@@ -198,12 +214,12 @@ class VehicleDynamics:
             - sign_v * cal.drive_resist_mps2
             - cal.speed_resist_per_s * v
         )
-        v_fwd = torch.minimum(v + drive * dt, torch.full_like(v, self.top_speed_mps))
+        v_fwd = (v + drive * dt).clamp_max(self.top_speed_mps)
         v_fwd = torch.where(v > self.top_speed_mps, v, v_fwd)
         braking = (throttle < 0) & (v > _BRAKE_SPEED_MPS)
         brake = throttle * self.brake_accel_mps2 - cal.coast_resist_mps2
         v_brake = (v + (brake - cal.speed_resist_per_s * v) * dt).clamp_min(0.0)
-        v_rev = torch.maximum(v + drive * dt, torch.full_like(v, -self.reverse_speed_mps))
+        v_rev = (v + drive * dt).clamp_min(-self.reverse_speed_mps)
         v_rev = torch.where(v < -self.reverse_speed_mps, v, v_rev)
         coast_step = (cal.coast_resist_mps2 + cal.speed_resist_per_s * v.abs()) * dt
         v_coast = v - sign_v * torch.minimum(v.abs(), coast_step)
@@ -217,22 +233,17 @@ class VehicleDynamics:
             self.lateral_accel_mps2
         )
         drag = torch.minimum(v_new.abs(), CORNERING_DRAG * lateral * dt)
-        v_new = v_new - torch.sign(v_new) * drag
-        # Kinematic bicycle about the rear reference point, midpoint integration.
+        return v_new - torch.sign(v_new) * drag, steer_new
+
+    def _yaw_rate(
+        self, v: torch.Tensor, v_new: torch.Tensor, steer_new: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Kinematic bicycle about the rear reference point, midpoint integration: the yaw rate
+        [rad/s] (limited by the lateral grip) and the mean speed over the period [m/s]."""
         v_mid = 0.5 * (v + v_new)
         yaw_rate = v_mid * torch.tan(steer_new) / self.wheelbase_m
         limit = self.lateral_accel_mps2 / v_mid.abs().clamp_min(0.5)
-        yaw_rate = torch.maximum(torch.minimum(yaw_rate, limit), -limit)
-        yaw_new = yaw + yaw_rate * dt
-        yaw_mid = yaw + 0.5 * yaw_rate * dt
-        r = self.rear_x_m
-        cos0, sin0 = torch.cos(yaw), torch.sin(yaw)
-        cos1, sin1 = torch.cos(yaw_new), torch.sin(yaw_new)
-        rear_x = x + r * cos0 + v_mid * dt * torch.cos(yaw_mid)
-        rear_y = y + r * sin0 + v_mid * dt * torch.sin(yaw_mid)
-        x_new = rear_x - r * cos1
-        y_new = rear_y - r * sin1
-        return torch.stack([x_new, y_new, yaw_new, v_new, steer_new], dim=-1)
+        return torch.maximum(torch.minimum(yaw_rate, limit), -limit), v_mid
 
     def wheel_positions(self, states: torch.Tensor) -> torch.Tensor:
         """World (x, y) of every wheel's contact point: ``states (..., nx)`` -> ``(..., W, 2)``
@@ -255,14 +266,36 @@ class VehicleDynamics:
 
     def rollout(self, state: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """States after each action: ``state (nx,)`` or ``(K, nx)``, ``actions (K, T, nu)`` ->
-        ``(K, T, nx)``."""
+        ``(K, T, nx)``, the same as ``T`` calls of the model (to float rounding).
+
+        Only speed and steering are stepped one period at a time; the pose is integrated over
+        the whole horizon at once (the yaw and the rear reference point are sums of per-period
+        increments), so a rollout costs far fewer tensor operations than ``T`` model calls."""
         k, t, _ = actions.shape
         s = state.to(self.dtype).expand(k, NX) if state.dim() == 1 else state.to(self.dtype)
-        out = torch.empty(k, t, NX, dtype=self.dtype)
+        x0, y0, yaw0, v, steer = s.unbind(-1)
+        speeds = torch.empty(k, t + 1, dtype=self.dtype)
+        steers = torch.empty(k, t, dtype=self.dtype)
+        speeds[:, 0] = v
+        acts = actions.to(self.dtype)
         for i in range(t):
-            s = self(s, actions[:, i])
-            out[:, i] = s
-        return out
+            v, steer = self._speed_steer(v, steer, acts[:, i, 0], acts[:, i, 1])
+            speeds[:, i + 1] = v
+            steers[:, i] = steer
+        yaw_rate, v_mid = self._yaw_rate(speeds[:, :-1], speeds[:, 1:], steers)
+        dt, r = self.dt_s, self.rear_x_m
+        yaw_inc = yaw_rate * dt
+        yaw = yaw0[:, None] + torch.cumsum(yaw_inc, dim=1)
+        yaw_mid = yaw - 0.5 * yaw_inc
+        rear_x = (x0 + r * torch.cos(yaw0))[:, None] + torch.cumsum(
+            v_mid * dt * torch.cos(yaw_mid), dim=1
+        )
+        rear_y = (y0 + r * torch.sin(yaw0))[:, None] + torch.cumsum(
+            v_mid * dt * torch.sin(yaw_mid), dim=1
+        )
+        x = rear_x - r * torch.cos(yaw)
+        y = rear_y - r * torch.sin(yaw)
+        return torch.stack([x, y, yaw, speeds[:, 1:], steers], dim=-1)
 
 
 def state_from_info(info: dict[str, Any], dtype: torch.dtype = torch.float32) -> torch.Tensor:

@@ -134,3 +134,28 @@ class ScaTENet(nn.Module):
         and state (..., state_dim)."""
         out = self.regression[wheel](torch.cat([x, state], dim=-1))
         return out[..., 0], F.softplus(out[..., 1]) + 1e-3
+
+    def regress_cells(
+        self, cell_x: torch.Tensor, rows: torch.Tensor, state: torch.Tensor, wheel: int
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``regress(cell_x[rows], state, wheel)`` for many rows over few distinct features.
+
+        The head's first layer is linear in ``[x, s]``: ``W [x; s] + b = (W_x x + b) + W_s s``.
+        The feature part is computed once per distinct feature (``cell_x (U, d)``, e.g. the
+        map cells a controller's rollouts touch) and gathered for each row (``rows (M,)`` int64
+        into ``cell_x``), so each of the ``M`` rows costs ``state_dim x hidden`` instead of
+        ``(d + state_dim) x hidden``. Same values as :meth:`regress` up to float rounding;
+        dropout is skipped, so only in eval mode.
+
+        Raises:
+            RuntimeError: in training mode.
+        """
+        if self.training:
+            raise RuntimeError("regress_cells is for inference: call .eval() first")
+        lin1, lin2 = self.regression[wheel][0], self.regression[wheel][3]
+        d = cell_x.shape[-1]
+        w1 = lin1.weight
+        per_cell = torch.addmm(lin1.bias, cell_x, w1[:, :d].T)  # (U, hidden)
+        h = per_cell.index_select(0, rows).addmm_(state, w1[:, d:].T).relu_()
+        out = torch.addmm(lin2.bias, h, lin2.weight.T)
+        return out[..., 0], F.softplus(out[..., 1]) + 1e-3

@@ -112,6 +112,12 @@ class NavCostConfig:
     """Uncertainty per wheel (or body point) and step on a non-traversable cell."""
     unknown_penalty: float = 100.0
     """Uncertainty per wheel and step on an unseen or out-of-map cell."""
+    unknown_horizon_s: float | None = None
+    """Charge ``unknown_penalty`` only on the rollout steps the vehicle reaches within this
+    time [s]; ``None``: on every step. Cells farther ahead will be scanned before the
+    vehicle gets there (perception runs at 2-5 Hz), and the ones a rollout meets late are
+    mostly the LiDAR's shadows behind terrain it can see, e.g. behind the bumps it should
+    cross."""
     check_body: bool = True
     """Also charge ``hard_penalty`` for chassis footprint points on non-traversable cells."""
     stabilizing_weight: float = 1.0
@@ -169,6 +175,12 @@ class NavCostConfig:
         if self.goal_mode not in ("cost_to_go", "euclidean"):
             raise ValueError(
                 f"goal_mode must be 'cost_to_go' or 'euclidean', got {self.goal_mode!r}"
+            )
+        if self.unknown_horizon_s is not None and not (
+            math.isfinite(self.unknown_horizon_s) and self.unknown_horizon_s > 0
+        ):
+            raise ValueError(
+                f"unknown_horizon_s must be > 0 or None, got {self.unknown_horizon_s!r}"
             )
         if self.ctg_inflate_m is not None and not (
             math.isfinite(self.ctg_inflate_m) and self.ctg_inflate_m >= 0
@@ -257,12 +269,18 @@ class ForceStability:
         ``invalid (K, T, W)``; unknown cells and non-finite outputs read as the static load."""
         k, t, w = wheels.index.shape
         idx = wheels.index.permute(2, 0, 1).reshape(-1)
-        feats = costmap.features_at(idx)
         speed = states[..., 3].expand(w, k, t).reshape(-1)
         heading = states[..., 2].expand(w, k, t).reshape(-1)
         if self._wheel_index is None or self._wheel_index.numel() != w * k * t:
             self._wheel_index = torch.arange(w, dtype=torch.int64).repeat_interleave(k * t)
-        mean, std = self.predictor.wheel_force(feats, speed, heading, self._wheel_index)
+        by_cell = getattr(self.predictor, "wheel_force_cells", None)
+        if by_cell is not None:  # the head's feature half once per touched cell
+            cells, rows = costmap.distinct_cells(idx)
+            feats = costmap.features_at(cells)
+            mean, std = by_cell(feats, rows, speed, heading, self._wheel_index)
+        else:
+            feats = costmap.features_at(idx)
+            mean, std = self.predictor.wheel_force(feats, speed, heading, self._wheel_index)
         mean = torch.as_tensor(mean, dtype=states.dtype).reshape(w, k, t).permute(1, 2, 0)
         std = torch.as_tensor(std, dtype=states.dtype).reshape(w, k, t).permute(1, 2, 0).abs()
         invalid = ~torch.isfinite(mean + std) & wheels.known
@@ -464,7 +482,11 @@ class NavigationCost:
         cfg = self.config
         thr = self.costmap.config.traversable_threshold
         blocked = wheels.known & (wheels.score < thr)
-        cost = cfg.hard_penalty * blocked.sum(-1) + cfg.unknown_penalty * (~wheels.known).sum(-1)
+        unknown = (~wheels.known).sum(-1)
+        if cfg.unknown_horizon_s is not None:
+            reached = self.dynamics.dt_s * torch.arange(1, unknown.shape[-1] + 1)
+            unknown = torch.where(reached <= cfg.unknown_horizon_s + 1e-9, unknown, 0)
+        cost = cfg.hard_penalty * blocked.sum(-1) + cfg.unknown_penalty * unknown
         if body is not None:
             cost = cost + cfg.hard_penalty * (body.known & (body.score < thr)).sum(-1)
         return cost.to(self.dynamics.dtype)

@@ -151,6 +151,38 @@ class Predictor:
         index = torch.from_numpy(inverse).to(self.device)
         return x[index], s[index]
 
+    def _state(self, speed_mps: torch.Tensor, heading_rad: torch.Tensor, dtype) -> torch.Tensor:
+        """(M, 3) head input: speed over the top speed, cos and sin of the heading."""
+        return torch.stack(
+            [speed_mps / self.top_speed_mps, torch.cos(heading_rad), torch.sin(heading_rad)],
+            dim=-1,
+        ).to(dtype)
+
+    def _per_wheel(self, wheel: torch.Tensor, n_rows: int, dtype, device, regress):
+        """Mean and std (M,) [N] filled wheel by wheel: ``regress(rows, w)`` gets a slice
+        (wheel-major blocks, the controller's layout) or a boolean mask of the rows of wheel
+        ``w``."""
+        bad = (wheel < 0) | (wheel >= self.num_wheels)
+        if bad.any():
+            raise PredictionError(f"wheel indices must be in 0..{self.num_wheels - 1}")
+        mean = torch.empty(n_rows, dtype=dtype, device=device)
+        std = torch.empty_like(mean)
+        counts = torch.bincount(wheel, minlength=self.num_wheels)
+        if len(wheel) < 2 or bool((wheel[1:] >= wheel[:-1]).all()):
+            # wheel-major blocks: slices, no masked copies
+            start = 0
+            for w, n in enumerate(counts.tolist()):
+                if n:
+                    rows = slice(start, start + n)
+                    mean[rows], std[rows] = regress(rows, w)
+                    start += n
+        else:
+            for w in range(self.num_wheels):
+                if counts[w]:
+                    sel = wheel == w
+                    mean[sel], std[sel] = regress(sel, w)
+        return mean * self.static_wheel_load_n, std * self.static_wheel_load_n
+
     @torch.no_grad()
     def wheel_force(
         self,
@@ -162,28 +194,34 @@ class Predictor:
         """Mean and std (M,) of the peak vertical force [N] of wheel ``wheel[i]`` on the point
         with ``features[i]`` (M, d), at speed (M,) [m/s] and heading (M,) [rad] in the cloud's
         frame (the world frame for :meth:`encode`). All on the predictor's device."""
-        bad = (wheel < 0) | (wheel >= self.num_wheels)
-        if bad.any():
-            raise PredictionError(f"wheel indices must be in 0..{self.num_wheels - 1}")
-        state = torch.stack(
-            [speed_mps / self.top_speed_mps, torch.cos(heading_rad), torch.sin(heading_rad)],
-            dim=-1,
-        ).to(features.dtype)
-        mean = torch.empty(len(features), dtype=features.dtype, device=features.device)
-        std = torch.empty_like(mean)
-        counts = torch.bincount(wheel, minlength=self.num_wheels)
-        if len(wheel) < 2 or bool((wheel[1:] >= wheel[:-1]).all()):
-            # wheel-major blocks (the controller's layout): slices, no masked copies
-            start = 0
-            for w, n in enumerate(counts.tolist()):
-                if n:
-                    rows = slice(start, start + n)
-                    mean[rows], std[rows] = self.net.regress(features[rows], state[rows], w)
-                    start += n
-        else:
-            for w in range(self.num_wheels):
-                sel = wheel == w
-                if counts[w]:
-                    mu, sd = self.net.regress(features[sel], state[sel], w)
-                    mean[sel], std[sel] = mu, sd
-        return mean * self.static_wheel_load_n, std * self.static_wheel_load_n
+        state = self._state(speed_mps, heading_rad, features.dtype)
+        return self._per_wheel(
+            wheel,
+            len(features),
+            features.dtype,
+            features.device,
+            lambda rows, w: self.net.regress(features[rows], state[rows], w),
+        )
+
+    @torch.no_grad()
+    def wheel_force_cells(
+        self,
+        cell_features: torch.Tensor,
+        rows: torch.Tensor,
+        speed_mps: torch.Tensor,
+        heading_rad: torch.Tensor,
+        wheel: torch.Tensor,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """:meth:`wheel_force` of ``cell_features[rows]`` without gathering them: ``cell_features
+        (U, d)`` the distinct features (the map cells the rollouts touch), ``rows (M,)`` int64
+        into them, the rest as :meth:`wheel_force`. The head's feature half is computed once per
+        cell and wheel (:meth:`~scate_model.model.ScaTENet.regress_cells`), so the cost per row
+        does not grow with ``d``."""
+        state = self._state(speed_mps, heading_rad, cell_features.dtype)
+        return self._per_wheel(
+            wheel,
+            len(rows),
+            cell_features.dtype,
+            cell_features.device,
+            lambda sel, w: self.net.regress_cells(cell_features, rows[sel], state[sel], w),
+        )

@@ -185,7 +185,14 @@ class SMPPI:
         return torch.diff(actions, dim=-2, prepend=first) / self.config.dt_s
 
     def rollout(self, state: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        """States after each action: ``state (nx,)``, ``actions (K, T, nu)`` -> ``(K, T, nx)``."""
+        """States after each action: ``state (nx,)``, ``actions (K, T, nu)`` -> ``(K, T, nx)``.
+
+        A dynamics model with a ``rollout(state, actions)`` of its own (e.g.
+        :meth:`~scate_model.dynamics.VehicleDynamics.rollout`, batched over the horizon) is
+        used as is; otherwise the model is called once per step."""
+        batched = getattr(self.dynamics, "rollout", None)
+        if batched is not None:
+            return batched(state.to(self.dtype).reshape(self.nx), actions)
         k, t, _ = actions.shape
         s = state.to(self.dtype).reshape(1, self.nx).expand(k, self.nx)
         out = torch.empty(k, t, self.nx, dtype=self.dtype)

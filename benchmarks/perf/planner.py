@@ -5,17 +5,20 @@ Run (with the package and ``pytorch-mppi`` installed)::
 
     python benchmarks/perf/planner.py [--samples 1024] [--horizon 30] [--repeats 7] \
         [--threads 2] [--vehicles compact_car,offroad_6x6] [--loop-steps 30] \
-        [--scene scenario_1] [--lidar hdl32] [--json FILE]
+        [--scene scenario_1] [--lidar hdl32] [--head shipped|standin] [--json FILE]
 
 Per vehicle, one control command = sample ``K x T`` sequences, roll them out through
 :class:`~scate_model.dynamics.VehicleDynamics`, and price them with
 :class:`~scate_model.navcost.NavigationCost` (policy ``scate``: Uncertainty from the map, the
 wheel-force head evaluated **once** for all ``K x T x W`` wheel contacts with each rollout's
-speed and heading over the cached cell features, goal terms). The predictor is a stand-in with
-a realistic head: ``d = 48`` features per cell, one two-layer MLP per wheel (input ``d + 3``:
-feature, speed, cos/sin heading; hidden 64; output mean and log std), evaluated wheel by wheel
-as the learned predictor does. The map (64 m, 0.25 m cells) is filled from a synthetic rough
-terrain scan.
+speed and heading over the cached cell features, goal terms). The head's first layer is split
+(``W [x; s] = W_x x + W_s s``): its feature half runs once per map cell the rollouts touch,
+the state half per row (``Predictor.wheel_force_cells``). ``--head shipped`` (default) is the
+shipped ``scate`` checkpoint of the vehicle (``d = 32`` features per cell, one two-layer head
+per wheel with 32 hidden units); ``--head standin`` a wider stand-in with a random head
+(``d = 48``, hidden 64, input ``d + 3``: feature, speed, cos/sin heading; output mean and log
+std), evaluated the same way. The map (64 m, 0.25 m cells) is filled from a synthetic rough
+terrain scan through the head's own encoder.
 
 - ``ours``: :class:`scate_model.smppi.SMPPI`.
 - ``pytorch_mppi``: ``pytorch_mppi.SMPPI`` with the same dynamics, the same cost (as its
@@ -28,7 +31,7 @@ reports each controller's largest sampled step ``|u_t - u_{t-1}|`` over its boun
 (``rate_max * dt``; <= 1 means the derivative bound holds) and our time split (sample,
 rollout, cost, of which the head).
 
-``loop``: ``SMPPIAgent`` (same stand-in predictor, perception every 2nd step) driving the env
+``loop``: ``SMPPIAgent`` (the same predictor, perception every 2nd step) driving the env
 with the chosen LiDAR: agent time per step (perception steps and control-only steps apart) and
 the env step time, giving the perception-plus-control rate (agent only) and the whole loop rate
 (agent + simulation).
@@ -57,6 +60,8 @@ from scate_model.agents import SMPPIAgent
 from scate_model.costmap import CostMap
 from scate_model.dynamics import VehicleDynamics
 from scate_model.navcost import ForceStability, NavigationCost
+from scate_model.predictor import Predictor
+from scate_model.shipped import require_checkpoint
 from scate_model.smppi import SMPPI, SMPPIConfig
 
 FEATURE_DIM = 48
@@ -122,10 +127,33 @@ class MLPPredictor:
         for w, ((w1, b1), (w2, b2)) in enumerate(self.heads):
             sel = wheel == w
             h = torch.relu(torch.addmm(b1, x[sel], w1.T))
-            out = torch.addmm(b2, h, w2.T)
-            mean[sel] = self.static_n * (1.0 + torch.nn.functional.softplus(out[:, 0]))
-            std[sel] = self.static_n * torch.exp(out[:, 1].clamp(-5, 2)) * 0.1
+            self._output(torch.addmm(b2, h, w2.T), sel, mean, std)
         return mean, std
+
+    def wheel_force_cells(
+        self,
+        cell_features: torch.Tensor,
+        rows: torch.Tensor,
+        speed_mps: torch.Tensor,
+        heading_rad: torch.Tensor,
+        wheel: torch.Tensor,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``wheel_force(cell_features[rows], ...)`` with the first layer's feature half once
+        per cell, as the learned predictor does."""
+        d = self.feature_dim
+        s = torch.stack([speed_mps, torch.cos(heading_rad), torch.sin(heading_rad)], dim=1)
+        mean = torch.empty(len(rows))
+        std = torch.empty(len(rows))
+        for w, ((w1, b1), (w2, b2)) in enumerate(self.heads):
+            sel = wheel == w
+            per_cell = torch.addmm(b1, cell_features, w1[:, :d].T)
+            h = per_cell.index_select(0, rows[sel]).addmm_(s[sel], w1[:, d:].T).relu_()
+            self._output(torch.addmm(b2, h, w2.T), sel, mean, std)
+        return mean, std
+
+    def _output(self, out: torch.Tensor, sel: torch.Tensor, mean, std) -> None:
+        mean[sel] = self.static_n * (1.0 + torch.nn.functional.softplus(out[:, 0]))
+        std[sel] = self.static_n * torch.exp(out[:, 1].clamp(-5, 2)) * 0.1
 
 
 def rough_scan(centre: tuple[float, float], size_m: float, seed: int = SEED) -> np.ndarray:
@@ -153,31 +181,56 @@ class GeneratorSMPPI:
 
 
 class TimedHead:
-    """Wraps a predictor, timing ``wheel_force``."""
+    """Wraps a predictor, timing ``wheel_force`` and ``wheel_force_cells``."""
 
-    def __init__(self, predictor: MLPPredictor) -> None:
+    def __init__(self, predictor: Any) -> None:
         self.inner = predictor
         self.vehicle = predictor.vehicle
         self.num_wheels = predictor.num_wheels
         self.feature_dim = predictor.feature_dim
         self.seconds = 0.0
-        self.rows = 0
 
     def encode(self, points_world: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
         return self.inner.encode(points_world)
 
-    def wheel_force(self, features, speed_mps, heading_rad, wheel):
+    def wheel_force(self, *args):
         t0 = time.perf_counter()
-        out = self.inner.wheel_force(features, speed_mps, heading_rad, wheel)
+        out = self.inner.wheel_force(*args)
         self.seconds += time.perf_counter() - t0
-        self.rows += len(features)
+        return out
+
+    def wheel_force_cells(self, *args):
+        t0 = time.perf_counter()
+        out = self.inner.wheel_force_cells(*args)
+        self.seconds += time.perf_counter() - t0
         return out
 
 
-def bench_controllers(vehicle: str, samples: int, horizon: int, repeats: int) -> dict[str, Any]:
+def make_predictor(vehicle: str, head: str) -> Any:
+    """The shipped ``scate`` checkpoint's :class:`~scate_model.predictor.Predictor`
+    (``head = "shipped"``) or the :class:`MLPPredictor` stand-in (``"standin"``)."""
+    if head == "shipped":
+        return Predictor.from_checkpoint(require_checkpoint(vehicle, "scate"), vehicle=vehicle)
+    return MLPPredictor(vehicle)
+
+
+def head_dims(predictor: Any) -> dict[str, int]:
+    """Feature size and hidden width of the predictor's regression head."""
+    if isinstance(predictor, Predictor):
+        return {
+            "feature_dim": predictor.feature_dim,
+            "head_hidden": predictor.config.model.head_hidden,
+        }
+    return {"feature_dim": predictor.feature_dim, "head_hidden": HIDDEN}
+
+
+def bench_controllers(
+    vehicle: str, samples: int, horizon: int, repeats: int, head_kind: str = "shipped"
+) -> dict[str, Any]:
     """Command rate of ours and pytorch_mppi's SMPPI (interleaved repeats), smoothness, split."""
     dyn = VehicleDynamics(vehicle)
-    head = TimedHead(MLPPredictor(vehicle))
+    predictor = make_predictor(vehicle, head_kind)
+    head = TimedHead(predictor)
     cm = CostMap({"size_m": 64.0, "cell_size_m": 0.25}, feature_dim=head.feature_dim)
     cm.integrate(head, rough_scan((0.0, 0.0), 64.0))
     cost = NavigationCost(dyn, cm, ForceStability(head, dyn.spec, "roll_pitch"), "scate")
@@ -254,16 +307,25 @@ def bench_controllers(vehicle: str, samples: int, horizon: int, repeats: int) ->
         "max_step_over_bound": step_ratio,
         "ours_split_ms": {k: 1000 * statistics.median(v) for k, v in split.items()},
         "head_rows_per_command": samples * horizon * dyn.spec.num_wheels,
+        "head": {"kind": head_kind, **head_dims(predictor)},
         "command_s_per_repeat": times,
     }
 
 
-def bench_loop(vehicle: str, scene: str, lidar: str, steps: int, samples: int, horizon: int):
+def bench_loop(
+    vehicle: str,
+    scene: str,
+    lidar: str,
+    steps: int,
+    samples: int,
+    horizon: int,
+    head_kind: str = "shipped",
+):
     """SMPPIAgent + env: agent time per step (perception / control-only) and env step time."""
     env = gym.make("ScaTE-OffRoad-v0", vehicle=vehicle, scene=scene, lidar=lidar)
     agent = SMPPIAgent(
         vehicle,
-        predictor=MLPPredictor(vehicle),
+        predictor=make_predictor(vehicle, head_kind),
         smppi={"num_samples": samples, "horizon": horizon},
         seed=SEED,
     )
@@ -314,6 +376,12 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     parser.add_argument("--loop-steps", type=int, default=30, help="env steps of the loop run")
     parser.add_argument("--scene", default="scenario_1", help="scene of the loop run")
     parser.add_argument("--lidar", default="hdl32", help=f"one of {sorted(LIDAR_PRESETS)}")
+    parser.add_argument(
+        "--head",
+        choices=("shipped", "standin"),
+        default="shipped",
+        help="regression head: the shipped scate checkpoint's, or the d=48 / hidden-64 stand-in",
+    )
     parser.add_argument("--json", type=Path, default=None, help="write the figures to this file")
     args = parser.parse_args(argv)
     for key in ("samples", "horizon", "repeats", "threads"):
@@ -344,11 +412,13 @@ def main(argv: list[str] | None = None) -> int:
     results: dict[str, Any] = {}
     for v in args.vehicles:
         sys.stderr.write(f"controllers {v} ...\n")
-        results[v] = {"controllers": bench_controllers(v, args.samples, args.horizon, args.repeats)}
+        results[v] = {
+            "controllers": bench_controllers(v, args.samples, args.horizon, args.repeats, args.head)
+        }
         if args.loop_steps:
             sys.stderr.write(f"loop {v} on {args.scene} ...\n")
             results[v]["loop"] = bench_loop(
-                v, args.scene, args.lidar, args.loop_steps, args.samples, args.horizon
+                v, args.scene, args.lidar, args.loop_steps, args.samples, args.horizon, args.head
             )
     load_after = os.getloadavg()
     print(
@@ -407,8 +477,7 @@ def main(argv: list[str] | None = None) -> int:
                 "repeats": args.repeats,
                 "threads": args.threads,
                 "vehicles": args.vehicles,
-                "feature_dim": FEATURE_DIM,
-                "head_hidden": HIDDEN,
+                "head": args.head,
                 "loop_steps": args.loop_steps,
                 "scene": args.scene,
                 "lidar": args.lidar,

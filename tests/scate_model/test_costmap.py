@@ -235,3 +235,77 @@ def test_opening_drops_lone_false_alarms_and_keeps_obstacles() -> None:
         CostMap({"min_obstacle_cells": 0})
     with pytest.raises(ValueError, match="score_fusion"):
         CostMap({"score_fusion": "max"})
+
+
+def test_distinct_cells_index_back_to_every_entry() -> None:
+    cm = CostMap({"size_m": 4.0, "cell_size_m": 0.5})
+    index = torch.tensor([[5, 3, 5], [63, 0, 3]])
+    cells, rows = cm.distinct_cells(index)
+    assert cells.tolist() == [0, 3, 5, 63]
+    assert torch.equal(cells[rows], index.reshape(-1))
+
+
+class CellHeightPredictor(HeightPredictor):
+    """``HeightPredictor`` with the factored head the learned predictor has."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(**kwargs)
+        self.cell_rows: list[int] = []
+
+    def wheel_force_cells(self, cell_features, rows, speed_mps, heading_rad, wheel):
+        self.cell_rows.append(len(cell_features))
+        return super().wheel_force(cell_features[rows], speed_mps, heading_rad, wheel)
+
+
+def test_force_stability_prices_the_same_through_the_factored_head() -> None:
+    """A predictor with ``wheel_force_cells`` gets each touched cell once, and the cost is
+    the same as through ``wheel_force`` on every wheel contact."""
+    from scate_model.dynamics import VehicleDynamics
+    from scate_model.navcost import ForceStability, NavigationCost
+
+    dyn = VehicleDynamics("offroad_6x6")
+    cm = CostMap({"size_m": 20.0, "cell_size_m": 0.25}, feature_dim=3)
+    pts = ground_points((-8, 8), (-8, 8))
+    pts[:, 2] = 0.2 * np.sin(pts[:, 0]) * np.cos(0.7 * pts[:, 1])
+    cm.integrate(HeightPredictor(), pts)
+    gen = torch.Generator().manual_seed(2)
+    states = torch.zeros(16, 10, 5)
+    states[..., 0] = torch.linspace(-3, 3, 10) + torch.randn(16, 1, generator=gen)
+    states[..., 1] = torch.randn(16, 1, generator=gen)
+    states[..., 2] = torch.randn(16, 1, generator=gen)
+    states[..., 3] = 2.0
+    totals = []
+    six = {"vehicle": "offroad_6x6", "num_wheels": 6}
+    for pred in (HeightPredictor(**six), CellHeightPredictor(**six)):
+        cost = NavigationCost(dyn, cm, ForceStability(pred, dyn.spec))
+        totals.append(cost(states, torch.zeros(16, 10, 2)))
+        assert float(cost.terms["stabilizing"].std()) > 0
+    assert len(pred.cell_rows) == 1  # the factored path was taken, once
+    assert pred.cell_rows[0] < 16 * 10 * 6  # fewer cells than wheel contacts
+    torch.testing.assert_close(totals[0], totals[1])
+
+
+def test_unknown_horizon_charges_unseen_cells_only_on_early_steps() -> None:
+    """With ``unknown_horizon_s``, a rollout that meets unseen cells late costs nothing for
+    them, one that meets them within the horizon costs ``unknown_penalty`` per wheel and step;
+    a bad horizon is refused."""
+    from scate_model.dynamics import VehicleDynamics
+    from scate_model.navcost import NavCostConfig, NavigationCost
+
+    dyn = VehicleDynamics("compact_car")
+    cm = CostMap({"size_m": 20.0, "cell_size_m": 0.25}, feature_dim=3)
+    cm.integrate(HeightPredictor(), ground_points((-8, 2), (-8, 8)))  # unseen beyond x = 2
+    states = torch.zeros(2, 10, 5)
+    states[0, :, 0] = torch.linspace(-4.0, -2.0, 10)  # always on seen ground
+    states[1, :, 0] = torch.linspace(-4.0, 6.0, 10)  # reaches the unseen part late
+    per_step = []
+    for horizon in (None, 0.5):
+        cost = NavigationCost(dyn, cm, None, config={"unknown_horizon_s": horizon})
+        wheels = cm.lookup(dyn.wheel_positions(states))
+        per_step.append(cost.uncertainty(wheels, None))
+    assert float(per_step[0][0].sum()) == 0.0 and float(per_step[1][0].sum()) == 0.0
+    late = per_step[0][1] > 0
+    assert late.any() and not late[:5].any()  # unseen only after step 5 (0.5 s)
+    assert float(per_step[1][1].sum()) == 0.0  # ... so the 0.5 s horizon charges nothing
+    with pytest.raises(ValueError, match="unknown_horizon_s"):
+        NavCostConfig(unknown_horizon_s=0.0)

@@ -131,3 +131,21 @@ def test_model_tracks_the_world_over_a_planning_horizon(name: str) -> None:
     assert float(torch.linalg.vector_norm(model[-1, :2] - true[:2])) < 1.5
     assert abs(float(model[-1, 2] - true[2])) < 0.25
     assert abs(float(model[-1, 3] - true[3])) < 0.8
+
+
+@pytest.mark.parametrize("name", VEHICLES)
+def test_horizon_rollout_equals_step_by_step(name: str) -> None:
+    """``rollout`` integrates the pose over the whole horizon at once: the same states as
+    ``T`` model calls, from any state and with actions beyond the bounds (clamped)."""
+    dyn = VehicleDynamics(name)
+    gen = torch.Generator().manual_seed(5)
+    state = torch.tensor([3.0, -2.0, 2.5, 4.0, -0.2])
+    actions = torch.rand(128, 30, 2, generator=gen) * 2.4 - 1.2
+    s, steps = state.expand(128, NX), []
+    for i in range(30):
+        s = dyn(s, actions[:, i])
+        steps.append(s)
+    torch.testing.assert_close(
+        dyn.rollout(state, actions), torch.stack(steps, 1), atol=1e-4, rtol=0
+    )
+    assert float(torch.stack(steps, 1)[..., 2].std()) > 0.1  # the rollouts turn

@@ -141,3 +141,31 @@ def test_wheel_force_gives_the_same_rows_in_any_wheel_order() -> None:
     assert mean.std() > 0  # the rows differ: the head sees features, speed and wheel
     one = predictor.wheel_force(feats[:1], speed[:1], heading[:1], wheel[:1])
     assert torch.equal(one[0], mean[:1])
+
+
+def test_wheel_force_cells_equals_wheel_force_on_gathered_features() -> None:
+    """The factored head (feature half once per cell) gives ``wheel_force(cells[rows])`` for
+    every wheel, in wheel-major blocks and in any other order."""
+    import torch
+
+    from scate_model.predictor import Predictor
+    from scate_model.shipped import default_checkpoint
+
+    predictor = Predictor.from_checkpoint(default_checkpoint("offroad_6x6"))
+    gen = torch.Generator().manual_seed(1)
+    cells = torch.randn(50, predictor.feature_dim, generator=gen)
+    n = 6 * 200
+    rows = torch.randint(0, 50, (n,), generator=gen)
+    speed = 5.0 * torch.rand(n, generator=gen)
+    heading = 6.0 * torch.rand(n, generator=gen)
+    wheel = torch.arange(6).repeat_interleave(200)
+    perm = torch.randperm(n, generator=gen)
+    for order in (torch.arange(n), perm):
+        args = (speed[order], heading[order], wheel[order])
+        ref = predictor.wheel_force(cells[rows[order]], *args)
+        got = predictor.wheel_force_cells(cells, rows[order], *args)
+        torch.testing.assert_close(got, ref, atol=1e-3 * predictor.static_wheel_load_n, rtol=1e-5)
+    assert ref[0].std() > 0
+    predictor.net.train()
+    with pytest.raises(RuntimeError, match="eval"):
+        predictor.net.regress_cells(cells, rows[:4], torch.zeros(4, 3), 0)
