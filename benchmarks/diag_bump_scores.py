@@ -95,16 +95,36 @@ def main(argv: list[str]) -> int:
             f"{c.name:8s} {int(sel.sum()):6d}  {rq[0]:.2f} / {rq[1]:.2f}           "
             f"{np.quantile(q, 0.1):.2f} / {np.quantile(q, 0.5):.2f}     {below}"
         )
+    # the regression head at 4 m/s heading +x, front-left wheel, on every known cell
+    rows = torch.as_tensor(np.flatnonzero(known))
+    feats = cm.features_at(rows)
+    m = len(rows)
+    mean, _ = agent.predictor.wheel_force(
+        feats, torch.full((m,), 4.0), torch.zeros(m), torch.zeros(m, dtype=torch.int64)
+    )
+    static = agent.spec.static_wheel_load_n
+    force = np.full(n * n, np.nan)
+    force[rows.numpy()] = (mean / static).numpy()
+    print("predicted front-left peak force / static load at 4 m/s: class  q50  q90")
+    for c in (SemanticClass.GROUND, SemanticClass.BUMP, SemanticClass.TREE, SemanticClass.BUSH):
+        sel = known & (classes == int(c))
+        if sel.sum() >= 5:
+            q = np.quantile(force[sel], [0.5, 0.9])
+            print(f"  {c.name:8s} {q[0]:.2f}  {q[1]:.2f}")
     bump = known & (classes == int(SemanticClass.BUMP))
     if bump.any():
         base = np.median(height[known & (classes == int(SemanticClass.GROUND))])
         rel = height - base
-        print("bump cells by height above the ground: range  cells  raw<thr  query<thr")
+        print("bump cells by height above the ground: range  cells  raw<thr  query<thr  force q50")
         for lo, hi in ((0.0, 0.1), (0.1, 0.2), (0.2, 0.3), (0.3, 0.6)):
             sel = bump & (rel >= lo) & (rel < hi)
             if sel.any():
                 r_low, q_low = np.mean(raw[sel & seen] < thr), np.mean(query[sel] < thr)
-                print(f"  {lo:.1f}-{hi:.1f} m  {int(sel.sum()):5d}  {r_low:.2f}     {q_low:.2f}")
+                f50 = np.median(force[sel])
+                print(
+                    f"  {lo:.1f}-{hi:.1f} m  {int(sel.sum()):5d}  {r_low:.2f}     {q_low:.2f}"
+                    f"       {f50:.2f}"
+                )
     env.close()
     return 0
 

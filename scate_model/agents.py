@@ -28,7 +28,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import torch
@@ -50,7 +50,7 @@ from scate_model.navcost import (
 )
 from scate_model.smppi import SMPPI, SMPPIConfig
 
-__all__ = ["GeometricAgent", "OracleAgent", "SMPPIAgent", "load_predictor"]
+__all__ = ["DEFAULT_CONTACT_SHARE", "GeometricAgent", "OracleAgent", "SMPPIAgent", "load_predictor"]
 
 _SAFE_ACTION = np.array([-1.0, 0.0], dtype=np.float32)
 """Brake, steer straight: what an agent returns if planning produced a non-finite action."""
@@ -77,6 +77,29 @@ def load_predictor(checkpoint: str | Path, vehicle: str) -> TraversabilityPredic
             f"not {vehicle!r}; use a checkpoint of {vehicle!r}"
         )
     return predictor
+
+
+DEFAULT_CONTACT_SHARE = 0.99
+"""The ``contact_share`` an :class:`SMPPIAgent` calibrates its threshold on by default: a cell
+is traversable where it scores at least as high as 99 % of the vehicle's own wheel contacts
+(the 1 % quantile: 0.460 compact car, 0.479 suv, 0.414 6x6 with the shipped checkpoints)."""
+
+
+def _auto_contact_share(
+    predictor: TraversabilityPredictor, costmap: CostMapConfig | dict | None
+) -> float | None:
+    """:data:`DEFAULT_CONTACT_SHARE` where it applies (stored quantiles, no threshold set in
+    a ``costmap`` mapping, no :class:`CostMapConfig` given), else ``None``."""
+    if isinstance(costmap, CostMapConfig):
+        return None
+    if costmap is not None and "traversable_threshold" in costmap:
+        return None
+    meta = getattr(predictor, "meta", None)
+    if not isinstance(meta, dict) or meta.get("positive_score_quantiles") is None:
+        return None
+    if not hasattr(predictor, "positive_score_quantile"):
+        return None
+    return DEFAULT_CONTACT_SHARE
 
 
 def _calibrated_costmap(
@@ -258,7 +281,10 @@ class SMPPIAgent(_MapAgent):
             wheel contacts instead of the classifier's 0.5: a cell is traversable where its
             score is at least that of this share (in (0, 1)) of the training positives, read
             from the checkpoint's ``positive_score_quantiles`` (:mod:`scate_model.calibrate`;
-            no label involved). ``None`` (default): the costmap config's threshold.
+            no label involved). ``"auto"`` (default): :data:`DEFAULT_CONTACT_SHARE` (0.99)
+            where the predictor has stored quantiles and ``costmap`` sets no threshold, else
+            the costmap config's threshold; ``None``: always the config's threshold (0.5
+            unless set, the paper's).
 
     Raises:
         ValueError: neither or both of ``checkpoint`` and ``predictor``; a predictor (or
@@ -276,7 +302,7 @@ class SMPPIAgent(_MapAgent):
         policy: str = "scate",
         *,
         predictor: TraversabilityPredictor | None = None,
-        contact_share: float | None = None,
+        contact_share: float | Literal["auto"] | None = "auto",
         **kwargs: Any,
     ) -> None:
         spec = load_vehicle(vehicle) if isinstance(vehicle, str) else vehicle
@@ -299,7 +325,14 @@ class SMPPIAgent(_MapAgent):
             )
         self.predictor = predictor
         self.checkpoint = checkpoint
+        if contact_share == "auto":
+            contact_share = _auto_contact_share(predictor, kwargs.get("costmap"))
+        elif isinstance(contact_share, str):
+            raise ValueError(
+                f"contact_share must be a number in (0, 1), 'auto' or None, got {contact_share!r}"
+            )
         self.contact_share = contact_share
+        """The share the map's threshold was calibrated on (``None``: not calibrated)."""
         if contact_share is not None:
             kwargs["costmap"] = _calibrated_costmap(predictor, contact_share, kwargs.get("costmap"))
         self.skipped_scans = 0

@@ -6,10 +6,16 @@ every wheel's contact position:
 **Uncertainty** (the classification head, a hard cost): per wheel and step,
 ``hard_penalty`` where the wheel's cell is known and non-traversable (query score <
 ``traversable_threshold``, the cost map's inflation included) and ``unknown_penalty`` where the
-cell is unseen or outside the map. Beyond the paper, ``check_body`` also charges
-``hard_penalty`` for each point of the chassis footprint (corners, axle centres) on a known
-non-traversable cell: an obstacle between the wheels hits the chassis box. A wheel whose
-predicted force is not finite is charged ``hard_penalty`` too (a defined cost, never NaN).
+cell is unseen or outside the map, on the steps reached within ``unknown_horizon_s`` (2 s of
+the 3 s horizon: cells farther ahead are scanned again before the vehicle gets there, and the
+unseen ones a rollout meets late are mostly shadows behind terrain the LiDAR sees). Beyond
+the paper, ``check_body`` also charges ``hard_penalty`` for each point of the chassis
+footprint (corners, axle centres) on a known non-traversable cell: an obstacle between the
+wheels hits the chassis box; and ``check_clearance`` for each chassis point over terrain that
+would strand the vehicle (:class:`ClearanceCheck`: higher than the plane through the wheels'
+map heights by more than the ground clearance plus the suspension's extension travel; the
+LiDAR heights and the vehicle's spec, no learning). A wheel whose predicted force is not
+finite is charged ``hard_penalty`` too (a defined cost, never NaN).
 
 **Stabilizing** (the regression head), one of:
 
@@ -45,6 +51,7 @@ Policies (:data:`POLICIES`): ``scate`` (a1 = a2 = 0.5, roll/pitch), ``no_classif
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 from typing import Literal, Protocol
@@ -60,11 +67,13 @@ from scate_model.dynamics import VehicleDynamics
 
 __all__ = [
     "POLICIES",
+    "ClearanceCheck",
     "ForceStability",
     "NavCostConfig",
     "NavigationCost",
     "Policy",
     "TerrainStability",
+    "clearance_points_m",
 ]
 
 
@@ -112,14 +121,21 @@ class NavCostConfig:
     """Uncertainty per wheel (or body point) and step on a non-traversable cell."""
     unknown_penalty: float = 100.0
     """Uncertainty per wheel and step on an unseen or out-of-map cell."""
-    unknown_horizon_s: float | None = None
+    unknown_horizon_s: float | None = 2.0
     """Charge ``unknown_penalty`` only on the rollout steps the vehicle reaches within this
-    time [s]; ``None``: on every step. Cells farther ahead will be scanned before the
-    vehicle gets there (perception runs at 2-5 Hz), and the ones a rollout meets late are
-    mostly the LiDAR's shadows behind terrain it can see, e.g. behind the bumps it should
-    cross."""
+    time [s]; ``None``: on every step (the whole 3 s horizon). Cells farther ahead will be
+    scanned before the vehicle gets there (perception runs at 2-5 Hz), and the ones a rollout
+    meets late are mostly the LiDAR's shadows behind terrain it can see, e.g. behind the bumps
+    a 6x6 should cross."""
     check_body: bool = True
     """Also charge ``hard_penalty`` for chassis footprint points on non-traversable cells."""
+    check_clearance: bool = True
+    """Also charge ``hard_penalty`` for each chassis point (:func:`clearance_points_m`) whose
+    terrain would strand the vehicle (:class:`ClearanceCheck`: higher than the plane through
+    the wheels' map heights plus the ground clearance and the suspension's extension travel).
+    The heights are the LiDAR map's; no learning."""
+    clearance_margin_m: float = 0.0
+    """Added to the stranding height in ``check_clearance`` [m] (negative: stricter)."""
     stabilizing_weight: float = 1.0
     """Multiplies the Stabilizing term (after ``alpha2``)."""
     accel_ref_radps2: float = 1.0
@@ -176,6 +192,8 @@ class NavCostConfig:
             raise ValueError(
                 f"goal_mode must be 'cost_to_go' or 'euclidean', got {self.goal_mode!r}"
             )
+        if not math.isfinite(self.clearance_margin_m):
+            raise ValueError(f"clearance_margin_m must be finite, got {self.clearance_margin_m!r}")
         if self.unknown_horizon_s is not None and not (
             math.isfinite(self.unknown_horizon_s) and self.unknown_horizon_s > 0
         ):
@@ -381,6 +399,63 @@ def body_footprint_m(spec: VehicleSpec) -> np.ndarray:
     return np.asarray(pts, dtype=np.float64)
 
 
+def clearance_points_m(spec: VehicleSpec) -> np.ndarray:
+    """(P, 2) chassis-frame points checked for ground clearance [m]: the
+    :func:`body_footprint_m` points plus, along the centre line and at both sides, the middle
+    of every pair of neighbouring axles (where a bump between the axles touches first)."""
+    _, width, _ = spec.chassis_size_m
+    axles = list(spec.axles_x_m)
+    mids = [0.5 * (a + b) for a, b in itertools.pairwise(axles)]
+    pts = [(x, y) for x in mids for y in (0.0, 0.5 * width, -0.5 * width)]
+    return np.concatenate([body_footprint_m(spec), np.asarray(pts, dtype=np.float64)])
+
+
+class ClearanceCheck:
+    """Chassis points over terrain that would strand the vehicle (see
+    :attr:`NavCostConfig.check_clearance`).
+
+    The ground under a point ``(x, y)`` of the chassis frame, as the wheels see it, is the
+    least-squares plane ``h = c0 + c1 x + c2 y`` through the wheels' contact heights; its value
+    at every point is a fixed linear map of the wheel heights, ``h_points = h_wheels @ M`` with
+    ``M = pinv([1, x_w, y_w]).T @ [1, x_p, y_p].T`` ``(W, P)``. The chassis bottom is
+    ``ground_clearance_m`` above it. Terrain above the bottom touches the chassis; the vehicle
+    is stranded only once the chassis is lifted beyond the suspension's extension travel
+    (``suspension_travel_m[1]``), when the wheels hang and lose their grip. So a point costs
+    where its terrain is higher than plane + clearance + extension travel (+ ``margin_m``):
+    0.21 m for the compact car, 0.32 m for the suv, 0.55 m for the 6x6. Wheels on unknown
+    cells take the mean height of the known ones; unknown points are never charged.
+
+    Args:
+        spec: the vehicle (wheel layout, ground clearance, suspension travel).
+        margin_m: added to the stranding height [m].
+    """
+
+    def __init__(self, spec: VehicleSpec, margin_m: float = 0.0) -> None:
+        wheels = np.asarray(spec.wheel_positions_m, dtype=np.float64)[:, :2]
+        points = clearance_points_m(spec)
+        a = np.column_stack([np.ones(len(wheels)), wheels])
+        b = np.column_stack([np.ones(len(points)), points])
+        self.points_body = torch.as_tensor(points, dtype=torch.float32)
+        """(P, 2) the checked chassis points [m]."""
+        self.plane = torch.as_tensor(np.linalg.pinv(a).T @ b.T, dtype=torch.float32)
+        """(W, P) wheel heights -> plane height under each point."""
+        self.strand_height_m = float(
+            spec.ground_clearance_m + spec.suspension_travel_m[1] + margin_m
+        )
+        """Terrain this far above the wheels' plane strands the vehicle [m]."""
+
+    def strikes(self, wheels: MapLookup, points: MapLookup) -> torch.Tensor:
+        """``(K, T)`` number of points whose terrain would strand the vehicle, from the
+        wheels' ``(K, T, W)`` and the points' ``(K, T, P)`` map lookups."""
+        known = wheels.known.to(wheels.height_m.dtype)
+        n_known = known.sum(-1, keepdim=True)
+        mean_h = (wheels.height_m * known).sum(-1, keepdim=True) / n_known.clamp_min(1.0)
+        h = torch.where(wheels.known, wheels.height_m, mean_h)
+        limit = h @ self.plane.to(h.dtype) + self.strand_height_m
+        hit = points.known & (points.height_m > limit) & (n_known > 0)
+        return hit.sum(-1)
+
+
 class NavigationCost:
     """``cost(states (K, T, nx), actions (K, T, nu)) -> (K,)`` for :class:`~scate_model.smppi.
     SMPPI` (see the module docstring).
@@ -410,6 +485,9 @@ class NavigationCost:
         self.costmap = costmap
         self.stability = stability
         self.body_points = torch.as_tensor(body_footprint_m(dynamics.spec), dtype=dynamics.dtype)
+        self.clearance: ClearanceCheck | None = None
+        if self.config.check_clearance:
+            self.clearance = ClearanceCheck(dynamics.spec, self.config.clearance_margin_m)
         self.goal_xy: torch.Tensor | None = None
         self.terms: dict[str, torch.Tensor] = {}
         """Per term, ``(K,)`` summed over the horizon, of the last call."""
@@ -477,8 +555,12 @@ class NavigationCost:
         d = torch.where(torch.isfinite(d), d, euclid + cfg.ctg_unreachable_m)
         return torch.where(d < 0, euclid, d)
 
-    def uncertainty(self, wheels: MapLookup, body: MapLookup | None) -> torch.Tensor:
-        """``(K, T)`` Uncertainty before ``alpha1``."""
+    def uncertainty(
+        self, wheels: MapLookup, body: MapLookup | None, chassis: MapLookup | None = None
+    ) -> torch.Tensor:
+        """``(K, T)`` Uncertainty before ``alpha1``: wheels (and ``body`` footprint points) on
+        non-traversable cells, wheels on unknown cells, and with ``chassis`` (the lookups at
+        :attr:`ClearanceCheck.points_body`) chassis points over stranding terrain."""
         cfg = self.config
         thr = self.costmap.config.traversable_threshold
         blocked = wheels.known & (wheels.score < thr)
@@ -489,6 +571,8 @@ class NavigationCost:
         cost = cfg.hard_penalty * blocked.sum(-1) + cfg.unknown_penalty * unknown
         if body is not None:
             cost = cost + cfg.hard_penalty * (body.known & (body.score < thr)).sum(-1)
+        if chassis is not None and self.clearance is not None:
+            cost = cost + cfg.hard_penalty * self.clearance.strikes(wheels, chassis)
         return cost.to(self.dynamics.dtype)
 
     def __call__(self, states: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
@@ -503,7 +587,12 @@ class NavigationCost:
             body = None
             if cfg.check_body:
                 body = self.costmap.lookup(self.dynamics.body_points(states, self.body_points))
-            uncertainty = self.uncertainty(wheels, body)
+            chassis = None
+            if self.clearance is not None:
+                chassis = self.costmap.lookup(
+                    self.dynamics.body_points(states, self.clearance.points_body)
+                )
+            uncertainty = self.uncertainty(wheels, body, chassis)
         if pol.alpha2 > 0 and self.stability is not None:
             stabilizing, invalid = self.stability(wheels, states, self.costmap)
             stabilizing = cfg.stabilizing_weight * stabilizing.to(dtype)

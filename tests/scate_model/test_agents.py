@@ -219,3 +219,29 @@ def test_contact_share_sets_the_map_threshold_from_the_positives_quantiles() -> 
         )
     with pytest.raises(ValueError, match="HeightPredictor has none"):
         SMPPIAgent("compact_car", predictor=HeightPredictor(), contact_share=0.8)
+
+
+def test_default_contact_share_calibrates_where_the_predictor_has_quantiles() -> None:
+    """``contact_share="auto"`` (the default): the 1 % quantile of the vehicle's own contacts
+    where the checkpoint stores quantiles and the map sets no threshold; the config's
+    threshold otherwise, and with ``contact_share=None``."""
+    from scate_model.agents import DEFAULT_CONTACT_SHARE
+    from scate_model.predictor import Predictor
+    from scate_model.shipped import default_checkpoint
+
+    predictor = Predictor.from_checkpoint(default_checkpoint("offroad_6x6"))
+    quantile = predictor.positive_score_quantile(1.0 - DEFAULT_CONTACT_SHARE)
+    assert 0.0 < quantile < 0.5  # the shipped 6x6 scores 1 % of its contacts below 0.5
+    auto = SMPPIAgent("offroad_6x6", predictor=predictor, costmap=MAP)
+    assert auto.contact_share == DEFAULT_CONTACT_SHARE
+    assert auto.costmap.config.traversable_threshold == pytest.approx(quantile)
+    paper = SMPPIAgent("offroad_6x6", predictor=predictor, contact_share=None, costmap=MAP)
+    assert paper.costmap.config.traversable_threshold == 0.5 and paper.contact_share is None
+    fixed = SMPPIAgent(
+        "offroad_6x6", predictor=predictor, costmap={**MAP, "traversable_threshold": 0.3}
+    )
+    assert fixed.costmap.config.traversable_threshold == 0.3
+    plain = SMPPIAgent("compact_car", predictor=HeightPredictor(), costmap=MAP)  # no quantiles
+    assert plain.costmap.config.traversable_threshold == 0.5
+    with pytest.raises(ValueError, match="'auto' or None"):
+        SMPPIAgent("compact_car", predictor=HeightPredictor(), contact_share="always")

@@ -300,7 +300,7 @@ def test_unknown_horizon_charges_unseen_cells_only_on_early_steps() -> None:
     states[1, :, 0] = torch.linspace(-4.0, 6.0, 10)  # reaches the unseen part late
     per_step = []
     for horizon in (None, 0.5):
-        cost = NavigationCost(dyn, cm, None, config={"unknown_horizon_s": horizon})
+        cost = NavigationCost(dyn, cm, None, config={"unknown_horizon_s": horizon})  # None: all
         wheels = cm.lookup(dyn.wheel_positions(states))
         per_step.append(cost.uncertainty(wheels, None))
     assert float(per_step[0][0].sum()) == 0.0 and float(per_step[1][0].sum()) == 0.0
@@ -309,3 +309,33 @@ def test_unknown_horizon_charges_unseen_cells_only_on_early_steps() -> None:
     assert float(per_step[1][1].sum()) == 0.0  # ... so the 0.5 s horizon charges nothing
     with pytest.raises(ValueError, match="unknown_horizon_s"):
         NavCostConfig(unknown_horizon_s=0.0)
+
+
+@pytest.mark.parametrize(("vehicle", "strikes"), [("compact_car", True), ("offroad_6x6", False)])
+def test_clearance_check_charges_a_bump_under_a_low_chassis(vehicle: str, strikes: bool) -> None:
+    """A 0.3 m block under the chassis centre, between the axles: above the compact car's
+    stranding height (0.15 m clearance + 0.06 m extension travel), below the 6x6's (0.40 +
+    0.15 m). Flat ground is never charged."""
+    from scate_gym.vehicle import load_vehicle
+    from scate_model.dynamics import VehicleDynamics
+    from scate_model.navcost import NavigationCost
+
+    dyn = VehicleDynamics(vehicle)
+    cm = CostMap({"size_m": 24.0, "cell_size_m": 0.25}, feature_dim=3)
+    pts = ground_points((-10, 10), (-10, 10))
+    block = (np.abs(pts[:, 0]) < 0.4) & (np.abs(pts[:, 1]) < 0.4)
+    pts[block, 2] = 0.3
+    cm.integrate(HeightPredictor(obstacle_z_m=1.0), pts)  # the block scores traversable
+    states = torch.zeros(2, 1, 5)
+    states[0, 0, 0] = 0.0  # chassis centre over the block
+    states[1, 0, 0] = -7.0  # flat ground
+    on = NavigationCost(dyn, cm, None, config={"check_clearance": True})
+    off = NavigationCost(dyn, cm, None, config={"check_clearance": False})
+    cost_on, cost_off = on(states, torch.zeros(2, 1, 2)), off(states, torch.zeros(2, 1, 2))
+    assert float(cost_on[1]) == float(cost_off[1])  # flat: nothing charged
+    assert float(cost_off[0]) == float(cost_off[1])  # the block is traversable to the classifier
+    penalty = on.config.hard_penalty * on.policy.alpha1
+    assert (float(cost_on[0] - cost_off[0]) >= penalty) is strikes
+    spec = load_vehicle(vehicle)
+    strand = spec.ground_clearance_m + spec.suspension_travel_m[1]
+    assert strand == pytest.approx(0.21 if strikes else 0.55)
