@@ -1,17 +1,18 @@
 """How the learned cost map reads each ground-truth class along one navigation episode.
 
     python benchmarks/diag_bump_scores.py VEHICLE [SCENE] [SEED] [STEPS] [--costmap JSON] \
-        [--contact-share S]
+        [--contact-share S|none]
 
 e.g. ``python benchmarks/diag_bump_scores.py offroad_6x6 scenario_1 0 60``. Drives the
 ``scate`` navigator (shipped checkpoint, default settings unless ``--costmap`` gives
 :class:`~scate_model.costmap.CostMapConfig` fields as JSON or ``--contact-share`` sets the
-threshold from the vehicle's own contacts) and, at the last perception step,
-labels every known cell of the map by the true class under its centre (terrain classes from the
-class map; a cell with an obstacle point of the scans is that obstacle's class). Per class it
-prints the cell count, quantiles of the raw and query score (the query layer after gap filling
-and inflation, what the cost reads) and the share below the traversable threshold; the bump
-cells also by true height above the base ground.
+share of the vehicle's own contacts the threshold is calibrated on; ``none``: the paper's
+0.5) and, at the last perception step, labels every known cell of the map by the true class
+under its centre (terrain classes from the class map; a cell with an obstacle point of the
+scans is that obstacle's class). Per class it prints the cell count, quantiles of the raw and
+query score (the query layer after gap filling and inflation, what the cost reads), the share
+below several thresholds and the regression head's predicted force; the bump cells also by
+true height above the base ground.
 """
 
 from __future__ import annotations
@@ -29,14 +30,14 @@ from scate_model.agents import SMPPIAgent
 
 
 def main(argv: list[str]) -> int:
-    costmap, contact_share = None, None
+    costmap, contact_share = None, "auto"
     if "--costmap" in argv:
         i = argv.index("--costmap")
         costmap = json.loads(argv[i + 1])
         argv = argv[:i] + argv[i + 2 :]
     if "--contact-share" in argv:
         i = argv.index("--contact-share")
-        contact_share = float(argv[i + 1])
+        contact_share = None if argv[i + 1] == "none" else float(argv[i + 1])
         argv = argv[:i] + argv[i + 2 :]
     if not 1 <= len(argv) <= 4:
         print(__doc__, file=sys.stderr)

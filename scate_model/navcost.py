@@ -45,8 +45,8 @@ step (the shortest path over the map round impassable cells by default, ``goal_m
 and ``reverse_weight * max(0, -v)`` per step.
 
 Policies (:data:`POLICIES`): ``scate`` (a1 = a2 = 0.5, roll/pitch), ``no_classification``
-(a1 = 0: neither non-traversable nor unknown cells cost anything), ``no_regression`` (a2 = 0) and
-``wheel_impact``.
+(a1 = 0: neither non-traversable, unknown nor stranding cells cost anything),
+``no_regression`` (a2 = 0) and ``wheel_impact``.
 """
 
 from __future__ import annotations
@@ -436,7 +436,7 @@ class ClearanceCheck:
         a = np.column_stack([np.ones(len(wheels)), wheels])
         b = np.column_stack([np.ones(len(points)), points])
         self.points_body = torch.as_tensor(points, dtype=torch.float32)
-        """(P, 2) the checked chassis points [m]."""
+        """(P, 2) the checked chassis points [m]; the first ones are :func:`body_footprint_m`'s."""
         self.plane = torch.as_tensor(np.linalg.pinv(a).T @ b.T, dtype=torch.float32)
         """(W, P) wheel heights -> plane height under each point."""
         self.strand_height_m = float(
@@ -584,14 +584,17 @@ class NavigationCost:
         invalid_cost = zeros
         stabilizing = zeros
         if pol.alpha1 > 0:
-            body = None
-            if cfg.check_body:
-                body = self.costmap.lookup(self.dynamics.body_points(states, self.body_points))
-            chassis = None
+            body, chassis = None, None
             if self.clearance is not None:
+                # the clearance points start with the body footprint: one lookup for both
                 chassis = self.costmap.lookup(
                     self.dynamics.body_points(states, self.clearance.points_body)
                 )
+                if cfg.check_body:
+                    p = len(self.body_points)
+                    body = MapLookup(*(field[..., :p] for field in chassis))
+            elif cfg.check_body:
+                body = self.costmap.lookup(self.dynamics.body_points(states, self.body_points))
             uncertainty = self.uncertainty(wheels, body, chassis)
         if pol.alpha2 > 0 and self.stability is not None:
             stabilizing, invalid = self.stability(wheels, states, self.costmap)
