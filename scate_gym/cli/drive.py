@@ -11,8 +11,10 @@ Without ``--policy`` or ``--agent`` the driver is the perception-free pure pursu
 ``--checkpoint``, default the shipped ``scate_model/checkpoints/<vehicle>/scate.pt``),
 ``oracle`` (ground-truth classes and heights), ``geometric`` (slope and roughness of the LiDAR
 height map), or ``pure_pursuit``; with ``--policy`` the run also writes a PNG of the path over the
-terrain with the final cost map (``--png``). ``scate_model`` (and so torch) is imported only for
-those policies. Besides the metrics it prints the fraction of the path length over BUMP cells.
+terrain with the final cost map (``--png``). ``--contact-share`` sets the learned policies' map
+threshold (default ``auto``: the vehicle's own 1 % contact score; ``none``: the paper's 0.5),
+and the threshold used is printed. ``scate_model`` (and so torch) is imported only for those
+policies. Besides the metrics it prints the fraction of the path length over BUMP cells.
 
 ``--record`` writes the episode to a Rerun file (needs the ``viz`` extra); open it with
 ``scate-view episode.rrd``.
@@ -70,6 +72,7 @@ def make_policy_agent(
     checkpoint: str | Path | None = None,
     seed: int = 0,
     smppi: dict[str, Any] | None = None,
+    contact_share: float | str | None = "auto",
 ) -> Any:
     """The agent of ``--policy`` for ``vehicle``; ``scate_model`` is imported here, and only
     for the SMPPI policies.
@@ -80,6 +83,8 @@ def make_policy_agent(
             ``vehicle``, :func:`scate_model.shipped.default_checkpoint`).
         seed: seed of the controller's generator.
         smppi: fields of ``scate_model.smppi.SMPPIConfig`` (e.g. ``num_samples``, ``horizon``).
+        contact_share: the learned policies' map threshold (``SMPPIAgent``'s
+            ``contact_share``: ``"auto"``, a share in (0, 1), or ``None`` for the paper's 0.5).
 
     Raises:
         ValueError: unknown policy; a checkpoint for another vehicle, or unreadable.
@@ -107,7 +112,7 @@ def make_policy_agent(
         return agents.GeometricAgent(vehicle, **kwargs)
     path = require_checkpoint(vehicle.name, "scate", checkpoint)
     try:
-        return agents.SMPPIAgent(vehicle, path, policy, **kwargs)
+        return agents.SMPPIAgent(vehicle, path, policy, contact_share=contact_share, **kwargs)
     except ImportError as exc:
         raise ImportError(f"--policy {policy}: {exc}; {_MODEL_HINT}") from exc
 
@@ -147,6 +152,13 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--samples", type=int, metavar="K", help="SMPPI samples (default 1024)")
     ap.add_argument("--horizon", type=int, metavar="T", help="SMPPI horizon steps (default 30)")
     ap.add_argument("--lidar", default="hdl32", help="LiDAR preset, or 'none'")
+    ap.add_argument(
+        "--contact-share",
+        metavar="S",
+        help="learned policies: the map threshold is the score that this share of the "
+        "vehicle's own training contacts reach (default 'auto': 0.99 where the checkpoint "
+        "stores its quantiles); 'none': the paper's fixed 0.5",
+    )
     ap.add_argument("--json", metavar="FILE", help="also write the metrics as JSON")
     ap.add_argument(
         "--record",
@@ -166,6 +178,14 @@ def _check_args(args: argparse.Namespace) -> str | None:
             return f"{flag} is for the SMPPI policies only (--policy scate, oracle, ...)"
         if value is not None and value < 1:
             return f"{flag} must be >= 1, got {value}"
+    if args.contact_share is not None:
+        if args.policy not in LEARNED_POLICIES:
+            return f"--contact-share is for --policy {' / '.join(LEARNED_POLICIES)} only"
+        if _contact_share(args.contact_share) is _BAD:
+            return (
+                "--contact-share must be 'auto', 'none' or a number in (0, 1), got "
+                f"{args.contact_share!r}"
+            )
     if args.max_steps is not None and args.max_steps < 1:
         return f"--max-steps must be >= 1, got {args.max_steps}"
     if smppi and args.lidar == "none":
@@ -175,6 +195,22 @@ def _check_args(args: argparse.Namespace) -> str | None:
     if args.record is not None:
         return _check_record(args.record)
     return None
+
+
+_BAD = object()
+
+
+def _contact_share(text: str | None) -> Any:
+    """``--contact-share`` as ``SMPPIAgent`` takes it, or ``_BAD``."""
+    if text is None or text == "auto":
+        return "auto"
+    if text == "none":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        return _BAD
+    return value if 0.0 < value < 1.0 else _BAD
 
 
 def _scene_name(scene: str) -> str:
@@ -195,7 +231,12 @@ def main(argv: list[str] | None = None) -> int:
         vehicle = load_vehicle(args.vehicle)
         if args.policy is not None:
             agent = make_policy_agent(
-                args.policy, vehicle, checkpoint=args.checkpoint, seed=args.seed, smppi=smppi
+                args.policy,
+                vehicle,
+                checkpoint=args.checkpoint,
+                seed=args.seed,
+                smppi=smppi,
+                contact_share=_contact_share(args.contact_share),
             )
         else:
             agent = load_agent(args.agent or DEFAULT_AGENT, vehicle)
@@ -214,6 +255,9 @@ def main(argv: list[str] | None = None) -> int:
     driver = f"policy={args.policy}" if args.policy else f"agent={args.agent or DEFAULT_AGENT}"
     if args.policy in LEARNED_POLICIES:
         driver += f" checkpoint={getattr(agent, 'checkpoint', args.checkpoint)}"
+        costmap = getattr(agent, "costmap", None)
+        if costmap is not None:
+            driver += f" threshold={costmap.config.traversable_threshold:.3f}"
     print(f"vehicle={vehicle.name} scene={args.scene} seed={args.seed} {driver}")
     width = max(len(k) for k in results)
     for key, value in results.items():

@@ -128,6 +128,9 @@ def test_drive_policy_rejects_bad_combinations(capsys) -> None:
         ("--policy", "geometric", "--horizon", "0"): "--horizon must be >= 1",
         ("--max-steps", "0"): "--max-steps must be >= 1",
         ("--policy", "geometric", "--png", "x.jpg"): "--png needs a .png path",
+        ("--policy", "oracle", "--contact-share", "0.9"): "--contact-share is for --policy",
+        ("--policy", "scate", "--contact-share", "1.5"): "--contact-share must be 'auto'",
+        ("--policy", "scate", "--contact-share", "high"): "--contact-share must be 'auto'",
     }
     for argv, message in cases.items():
         assert main(list(argv)) == 2, argv

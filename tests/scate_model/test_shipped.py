@@ -117,6 +117,12 @@ def test_drive_scate_policy_with_the_default_checkpoint(
     assert metrics["steps"] == 3 and 0.0 <= metrics["bump_fraction"] <= 1.0
     printed = capsys.readouterr().out
     assert f"policy=scate checkpoint={shipped_dir / 'suv' / 'scate.pt'}" in printed
+    from scate_model.predictor import Predictor
+
+    quantile = Predictor.from_checkpoint(suv_checkpoint).positive_score_quantile(0.01)
+    assert f"threshold={quantile:.3f}" in printed  # the default: the own 1 % contact score
+    assert drive.main([*argv, "--contact-share", "none"]) == 0
+    assert "threshold=0.500" in capsys.readouterr().out  # the paper's
 
 
 def test_wheel_force_gives_the_same_rows_in_any_wheel_order() -> None:
