@@ -69,7 +69,7 @@ def main(argv: list[str]) -> int:
     cx, cy = cm.cell_centres()
     classes = terrain.class_at(cx, cy).astype(np.int64).ravel()
     classes = np.where(obstacle_class >= 0, obstacle_class, classes)
-    height = (terrain.height_at(cx, cy) - 0.0).ravel()
+    height = terrain.height_at(cx, cy).ravel()
     known = cm.known.numpy().ravel()
     seen = cm.seen.numpy().ravel()
     raw = np.where(seen, cm.score.numpy().ravel(), np.nan)

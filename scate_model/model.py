@@ -45,6 +45,12 @@ def _head(c_in: int, hidden: int, c_out: int, dropout: float) -> nn.Sequential:
     )
 
 
+def _mean_std(out: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """A regression head's raw output (..., 2) -> mean and std (...,) (softplus + 1e-3; the
+    column made contiguous first, softplus on a strided view is about 10x slower on CPU)."""
+    return out[..., 0], F.softplus(out[..., 1].contiguous()) + 1e-3
+
+
 class ScaTENet(nn.Module):
     """Backbone + heads for ``num_wheels`` wheels and one classification ``method``.
 
@@ -133,7 +139,7 @@ class ScaTENet(nn.Module):
         """Mean and std (...,) of wheel ``wheel``'s force / static load from features (..., d)
         and state (..., state_dim)."""
         out = self.regression[wheel](torch.cat([x, state], dim=-1))
-        return out[..., 0], F.softplus(out[..., 1].contiguous()) + 1e-3
+        return _mean_std(out)
 
     def regress_cells(
         self, cell_x: torch.Tensor, rows: torch.Tensor, state: torch.Tensor, wheel: int
@@ -158,4 +164,4 @@ class ScaTENet(nn.Module):
         per_cell = torch.addmm(lin1.bias, cell_x, w1[:, :d].T)  # (U, hidden)
         h = per_cell.index_select(0, rows).addmm_(state, w1[:, d:].T).relu_()
         out = torch.addmm(lin2.bias, h, lin2.weight.T)
-        return out[..., 0], F.softplus(out[..., 1].contiguous()) + 1e-3
+        return _mean_std(out)

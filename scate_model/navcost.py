@@ -331,6 +331,15 @@ class ForceStability:
         return expected_sq / self.accel_ref**2, invalid
 
 
+def filled_wheel_heights(wheels: MapLookup) -> tuple[torch.Tensor, torch.Tensor]:
+    """The wheels' map heights ``(..., W)`` [m], unknown wheels at the mean of the known ones,
+    and ``(..., 1)`` bool: at least one wheel is known (else all heights are 0)."""
+    known = wheels.known.to(wheels.height_m.dtype)
+    n_known = known.sum(-1, keepdim=True)
+    mean_h = (wheels.height_m * known).sum(-1, keepdim=True) / n_known.clamp_min(1.0)
+    return torch.where(wheels.known, wheels.height_m, mean_h), n_known > 0
+
+
 class TerrainStability:
     """Stabilizing from terrain heights alone (oracle and geometric agents): the plane fitted
     through the wheels' cell heights gives roll and pitch; the cost is
@@ -369,10 +378,7 @@ class TerrainStability:
     def __call__(
         self, wheels: MapLookup, states: torch.Tensor, costmap: CostMap
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        known = wheels.known.to(states.dtype)
-        n_known = known.sum(-1, keepdim=True)
-        mean_h = (wheels.height_m * known).sum(-1, keepdim=True) / n_known.clamp_min(1.0)
-        h = torch.where(wheels.known, wheels.height_m, mean_h)
+        h, _ = filled_wheel_heights(wheels)
         hc = h - h.mean(-1, keepdim=True)
         slope_x = (hc * self.wx).sum(-1)  # dz/dx in the body frame
         slope_y = (hc * self.wy).sum(-1)
@@ -447,12 +453,9 @@ class ClearanceCheck:
     def strikes(self, wheels: MapLookup, points: MapLookup) -> torch.Tensor:
         """``(K, T)`` number of points whose terrain would strand the vehicle, from the
         wheels' ``(K, T, W)`` and the points' ``(K, T, P)`` map lookups."""
-        known = wheels.known.to(wheels.height_m.dtype)
-        n_known = known.sum(-1, keepdim=True)
-        mean_h = (wheels.height_m * known).sum(-1, keepdim=True) / n_known.clamp_min(1.0)
-        h = torch.where(wheels.known, wheels.height_m, mean_h)
+        h, any_known = filled_wheel_heights(wheels)
         limit = h @ self.plane.to(h.dtype) + self.strand_height_m
-        hit = points.known & (points.height_m > limit) & (n_known > 0)
+        hit = points.known & (points.height_m > limit) & any_known
         return hit.sum(-1)
 
 

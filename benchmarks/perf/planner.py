@@ -113,22 +113,10 @@ class MLPPredictor:
         heading_rad: torch.Tensor,
         wheel: torch.Tensor,
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        x = torch.cat(
-            [
-                features,
-                speed_mps[:, None],
-                torch.cos(heading_rad)[:, None],
-                torch.sin(heading_rad)[:, None],
-            ],
-            dim=1,
+        """Every row its own cell: :meth:`wheel_force_cells` with ``rows = 0..M-1``."""
+        return self.wheel_force_cells(
+            features, torch.arange(len(features)), speed_mps, heading_rad, wheel
         )
-        mean = torch.empty(len(x))
-        std = torch.empty(len(x))
-        for w, ((w1, b1), (w2, b2)) in enumerate(self.heads):
-            sel = wheel == w
-            h = torch.relu(torch.addmm(b1, x[sel], w1.T))
-            self._output(torch.addmm(b2, h, w2.T), sel, mean, std)
-        return mean, std
 
     def wheel_force_cells(
         self,
@@ -148,12 +136,10 @@ class MLPPredictor:
             sel = wheel == w
             per_cell = torch.addmm(b1, cell_features, w1[:, :d].T)
             h = per_cell.index_select(0, rows[sel]).addmm_(s[sel], w1[:, d:].T).relu_()
-            self._output(torch.addmm(b2, h, w2.T), sel, mean, std)
+            out = torch.addmm(b2, h, w2.T)
+            mean[sel] = self.static_n * (1.0 + torch.nn.functional.softplus(out[:, 0]))
+            std[sel] = self.static_n * torch.exp(out[:, 1].clamp(-5, 2)) * 0.1
         return mean, std
-
-    def _output(self, out: torch.Tensor, sel: torch.Tensor, mean, std) -> None:
-        mean[sel] = self.static_n * (1.0 + torch.nn.functional.softplus(out[:, 0]))
-        std[sel] = self.static_n * torch.exp(out[:, 1].clamp(-5, 2)) * 0.1
 
 
 def rough_scan(centre: tuple[float, float], size_m: float, seed: int = SEED) -> np.ndarray:
