@@ -3,9 +3,18 @@
 Classification: every point of the eval dataset's tiles (each tile's own core points, the
 network run over the whole tile with its margin for context) with its true semantic class:
 terrain surface classes (ground, trail, rough, bump, pothole, slope) are positive, obstacles
-(tree, bush, pillar, rock) negative. Reported: AUROC of the normal score, the TPR of every class
-at the 0.5 threshold (the fraction of its points put on the right side: traversable for terrain
-classes, non-traversable for obstacles) and their mean.
+(tree, bush, pillar, rock) negative. Reported: AUROC of the normal score and, at the 0.5
+threshold, the rate of points put on the right side (traversable for terrain, non-traversable
+for obstacles):
+
+- ``mean_tpr``, the paper's "mean of each class's true positive rate": the mean of the two
+  classes' rates, traversable (all terrain points) and non-traversable (all obstacle points),
+  i.e. the balanced accuracy at 0.5. The paper's Table I gives exactly 0.5000 for the collapsed
+  SVDDs on both datasets, which is this mean when every point falls on one side; a mean over
+  semantic classes would give the share of classes on that side instead.
+- ``tpr``, the same rate per semantic class, and ``mean_class_tpr``, its mean over the ten
+  classes (a collapse onto "traversable" gives 0.6 there). This is the diagnostic: it shows
+  which terrain a vehicle rates non-traversable (bumps, potholes and slopes it never drove).
 
 Regression: on the eval dataset's positives (the vehicle's own wheel contacts on the eval
 scene, never seen in training), per labelled (point, wheel): Gaussian NLL of the label / static
@@ -19,6 +28,7 @@ import csv
 import io
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -35,6 +45,7 @@ __all__ = [
     "POSITIVE_CLASSES",
     "EvalResult",
     "auroc",
+    "classification_rates",
     "evaluate",
     "plot_cloud",
     "write_table",
@@ -67,6 +78,51 @@ def auroc(score: np.ndarray, label: np.ndarray) -> float:
     return float((ranks[label].sum() - n_pos * (n_pos + 1) / 2) / (n_pos * n_neg))
 
 
+def classification_rates(
+    score: np.ndarray, semantic: np.ndarray, threshold: float = 0.5
+) -> dict[str, Any]:
+    """Rates of points on the right side of ``threshold`` (module docstring).
+
+    Args:
+        score: (N,) normal scores in [0, 1].
+        semantic: (N,) :class:`~scate_gym.semantics.SemanticClass` values; classes that are
+            neither terrain nor obstacle are ignored.
+
+    Returns:
+        The :class:`EvalResult` fields ``mean_tpr``, ``tpr_traversable``,
+        ``tpr_non_traversable``, ``mean_class_tpr``, ``tpr`` and ``points`` (per class name).
+
+    Raises:
+        ValueError: no terrain or no obstacle point.
+    """
+    score, semantic = np.asarray(score), np.asarray(semantic)
+    positive = np.isin(semantic, [int(c) for c in POSITIVE_CLASSES])
+    negative = np.isin(semantic, [int(c) for c in NEGATIVE_CLASSES])
+    if not positive.any() or not negative.any():
+        raise ValueError(
+            f"the rates need terrain and obstacle points, got {int(positive.sum())} terrain "
+            f"and {int(negative.sum())} obstacle points"
+        )
+    tpr, points = {}, {}
+    for c in (*POSITIVE_CLASSES, *NEGATIVE_CLASSES):
+        sel = semantic == int(c)
+        if not sel.any():
+            continue
+        right = score[sel] >= threshold if c in POSITIVE_CLASSES else score[sel] < threshold
+        tpr[c.name] = float(right.mean())
+        points[c.name] = int(sel.sum())
+    trav = float((score[positive] >= threshold).mean())
+    non = float((score[negative] < threshold).mean())
+    return {
+        "mean_tpr": 0.5 * (trav + non),
+        "tpr_traversable": trav,
+        "tpr_non_traversable": non,
+        "mean_class_tpr": float(np.mean(list(tpr.values()))),
+        "tpr": tpr,
+        "points": points,
+    }
+
+
 @dataclass
 class EvalResult:
     """Figures of one checkpoint on one eval dataset."""
@@ -75,6 +131,13 @@ class EvalResult:
     vehicle: str
     auroc: float
     mean_tpr: float
+    """The paper's mean TPR: (traversable rate + non-traversable rate) / 2 at 0.5."""
+    tpr_traversable: float
+    """Share of the terrain points scored >= 0.5."""
+    tpr_non_traversable: float
+    """Share of the obstacle points scored < 0.5."""
+    mean_class_tpr: float
+    """Mean of ``tpr`` over the semantic classes present (a diagnostic, not the paper's)."""
     tpr: dict[str, float]
     points: dict[str, int]
     reg_pairs: int
@@ -154,22 +217,13 @@ def evaluate(
     )
     positive = np.isin(pred.semantic, [int(c) for c in POSITIVE_CLASSES])
     known = positive | np.isin(pred.semantic, [int(c) for c in NEGATIVE_CLASSES])
-    tpr, points = {}, {}
-    for c in (*POSITIVE_CLASSES, *NEGATIVE_CLASSES):
-        sel = pred.semantic == int(c)
-        if not sel.any():
-            continue
-        right = pred.score[sel] >= 0.5 if c in POSITIVE_CLASSES else pred.score[sel] < 0.5
-        tpr[c.name] = float(right.mean())
-        points[c.name] = int(sel.sum())
+    rates = classification_rates(pred.score, pred.semantic)
     nll_a = np.concatenate(nll) if nll else np.zeros(0)
     result = EvalResult(
         method=predictor.method,
         vehicle=predictor.vehicle,
         auroc=auroc(pred.score[known], positive[known]),
-        mean_tpr=float(np.mean(list(tpr.values()))),
-        tpr=tpr,
-        points=points,
+        **rates,
         reg_pairs=len(nll_a),
         reg_nll=float(nll_a.mean()) if len(nll_a) else float("nan"),
         reg_mae_rel=float(np.concatenate(err).mean()) if err else float("nan"),
@@ -186,11 +240,14 @@ def write_table(results: list[EvalResult], out_dir: str | Path, command: str = "
     classes = [c.name for c in (*POSITIVE_CLASSES, *NEGATIVE_CLASSES)]
     buf = io.StringIO()
     writer = csv.writer(buf)
-    head = ["vehicle", "method", "auroc", "mean_tpr"] + [f"tpr_{c}" for c in classes]
+    head = ["vehicle", "method", "auroc", "mean_tpr", "tpr_traversable", "tpr_non_traversable"]
+    head += ["mean_class_tpr"] + [f"tpr_{c}" for c in classes]
     head += ["reg_pairs", "reg_nll", "reg_mae_rel", "reg_coverage_1sigma", "checkpoint"]
     writer.writerow(head)
     for r in results:
         row = [r.vehicle, r.method, f"{r.auroc:.4f}", f"{r.mean_tpr:.4f}"]
+        row += [f"{r.tpr_traversable:.4f}", f"{r.tpr_non_traversable:.4f}"]
+        row += [f"{r.mean_class_tpr:.4f}"]
         row += [f"{r.tpr[c]:.4f}" if c in r.tpr else "" for c in classes]
         row += [r.reg_pairs, f"{r.reg_nll:.4f}", f"{r.reg_mae_rel:.4f}"]
         row += [f"{r.reg_coverage_1sigma:.4f}", r.checkpoint]
@@ -210,11 +267,25 @@ def write_table(results: list[EvalResult], out_dir: str | Path, command: str = "
             r = by.get((v, m))
             cells += [f"{r.auroc:.4f}", f"{r.mean_tpr:.4f}"] if r else ["", ""]
         lines.append(f"| {m} | " + " | ".join(cells) + " |")
-    lines += ["", "Per-class TPR at 0.5 (terrain classes: traversable; obstacles: not):", ""]
-    lines += ["| vehicle | method | " + " | ".join(classes) + " |"]
-    lines += ["| --- | --- |" + " --- |" * len(classes)]
+    lines += [
+        "",
+        "Mean TPR is the paper's: the mean of the traversable rate (terrain points scored >= 0.5)",
+        "and the non-traversable rate (obstacle points scored < 0.5).",
+        "",
+        "Per-class TPR at 0.5 (terrain classes: traversable; obstacles: not), and their mean over",
+        "the classes:",
+        "",
+    ]
+    lines += [
+        "| vehicle | method | traversable | non-traversable | "
+        + " | ".join(classes)
+        + " | class mean |"
+    ]
+    lines += ["| --- | --- | --- | --- |" + " --- |" * len(classes) + " --- |"]
     for r in results:
-        cells = [f"{r.tpr[c]:.3f}" if c in r.tpr else "" for c in classes]
+        cells = [f"{r.tpr_traversable:.3f}", f"{r.tpr_non_traversable:.3f}"]
+        cells += [f"{r.tpr[c]:.3f}" if c in r.tpr else "" for c in classes]
+        cells += [f"{r.mean_class_tpr:.3f}"]
         lines.append(f"| {r.vehicle} | {r.method} | " + " | ".join(cells) + " |")
     lines += ["", "Regression on the eval scene's positives (force / static wheel load):", ""]
     lines += ["| vehicle | method | pairs | NLL | MAE (x static load) | 1-sigma coverage |"]

@@ -19,6 +19,7 @@ from scate_gym.collect.mapping import voxel_keys
 from scate_model.checkpoint import Checkpoint, load_checkpoint
 from scate_model.model import ScaTENet
 from scate_model.neighbours import build_levels, collate
+from scate_model.randlanet import Levels
 
 __all__ = ["PredictionError", "Predictor"]
 
@@ -51,7 +52,19 @@ class Predictor:
         static_wheel_load_n: the force unit of the regression head [N].
     """
 
-    def __init__(self, checkpoint: Checkpoint, *, device: str = "cpu", seed: int = 0) -> None:
+    def __init__(
+        self, checkpoint: Checkpoint, *, device: str = "cpu", seed: int = 0, compile: bool = False
+    ) -> None:
+        """Args:
+        checkpoint: the trained model.
+        device: torch device of the network.
+        seed: draws the backbone's random sub-sampling (the same cloud gives the same output).
+        compile: run the backbone through ``torch.compile`` (inductor, dynamic point counts).
+            The first cloud then takes about a minute to compile on two cores (cached by
+            torch across processes); after that the forward pass of a 65k-point cloud is
+            about 1.8 times faster on CPU (``benchmarks/perf/model.py --compile``). Needs a C++
+            compiler on CPU; the values equal the eager ones to float rounding.
+        """
         self.checkpoint = checkpoint
         self.config = checkpoint.config
         self.meta = checkpoint.meta
@@ -67,6 +80,10 @@ class Predictor:
         self.net = ScaTENet(self.config.model, self.num_wheels, self.method)
         self.net.load_state_dict(checkpoint.model)
         self.net.to(self.device).eval()
+        self.compiled = compile
+        self._backbone = (
+            torch.compile(self.net.features, dynamic=True) if compile else self.net.features
+        )
 
     @classmethod
     def from_checkpoint(
@@ -76,10 +93,12 @@ class Predictor:
         vehicle: str | None = None,
         method: str | None = None,
         device: str = "cpu",
+        compile: bool = False,
     ) -> Predictor:
         """Load ``path`` safely; ``vehicle``/``method`` are checked when given
         (:class:`~scate_model.checkpoint.CheckpointError` names the mismatch)."""
-        return cls(load_checkpoint(path, vehicle=vehicle, method=method), device=device)
+        checkpoint = load_checkpoint(path, vehicle=vehicle, method=method)
+        return cls(checkpoint, device=device, compile=compile)
 
     @property
     def min_points(self) -> int:
@@ -127,10 +146,17 @@ class Predictor:
             )
         except ValueError as exc:
             raise PredictionError(str(exc)) from exc
-        x = self.net.features(collate([levels]).to(self.device))[0]
+        x = self.backbone(collate([levels]).to(self.device))[0]
         if not torch.isfinite(x).all():
             raise PredictionError("the backbone produced non-finite features")
         return x
+
+    @torch.no_grad()
+    def backbone(self, levels: Levels) -> torch.Tensor:
+        """(B, N, d) features of prepared :class:`~scate_model.randlanet.Levels` (on the
+        predictor's device): the network alone, compiled when the predictor was made with
+        ``compile=True``."""
+        return self._backbone(levels)
 
     @torch.no_grad()
     def score(self, features: torch.Tensor) -> torch.Tensor:

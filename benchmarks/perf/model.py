@@ -4,18 +4,21 @@ Run (with the package installed)::
 
     python benchmarks/perf/model.py [--data data/train/suv] [--points 65536] [--repeats 5] \
         [--train-steps 20] [--config benchmarks/configs/model/scate.toml] [--restarts 2] \
-        [--json FILE]
+        [--compile] [--json FILE]
 
 - ``inference``: ``Predictor.features`` + ``score`` on a cloud of ``--points`` points cut from
   the dataset (the nearest points to a driven-path sample, at the map's 0.1 m voxels), split
   into the KD-tree index building (``neighbours_s``) and the network's forward pass
   (``forward_s``), at 1 and at 2 torch threads; the target is 0.1 s in total (10 Hz). The
-  ratio ``2 threads / 1 thread`` is the peer comparison made in the same run.
+  ratio ``2 threads / 1 thread`` is the peer comparison made in the same run. With
+  ``--compile`` the same is timed with the backbone under ``torch.compile``
+  (``Predictor(compile=True)``), and ``compiled / eager`` at 2 threads is the peer ratio; the
+  first, untimed forward pass (``first_forward_s``) is where it compiles.
 - ``training``: seconds per optimiser step of the config (batch of crops, neighbour indices,
   forward, backward; both views when the config has two) over ``--train-steps`` steps after 2
   untimed ones, and that times the config's ``steps`` times ``--restarts`` (the seeds
   ``scate-train --restarts`` trains): the training time of one model (target: at most 20
-  minutes per model on two cores).
+  minutes per model on two cores). ``--train-steps 0`` skips it.
 
 Other processes slow every figure; the load average before and after is reported.
 """
@@ -55,6 +58,7 @@ def bench_inference(pred: Predictor, cloud: np.ndarray, repeats: int, threads: i
     torch.set_num_threads(threads)
     m = pred.config.model
     nb, fw = [], []
+    first_s = 0.0
     for r in range(repeats + 1):
         t0 = time.perf_counter()
         levels = build_levels(
@@ -68,19 +72,23 @@ def bench_inference(pred: Predictor, cloud: np.ndarray, repeats: int, threads: i
         batch = collate([levels])
         t1 = time.perf_counter()
         with torch.no_grad():
-            x = pred.net.features(batch)[0]
+            x = pred.backbone(batch)[0]
             pred.net.score(x)
         t2 = time.perf_counter()
-        if r:  # first pass untimed (allocator warm-up)
+        if r:  # first pass untimed (allocator warm-up; compilation when compiled)
             nb.append(t1 - t0)
             fw.append(t2 - t1)
+        else:
+            first_s = t2 - t1
     total = [a + b for a, b in zip(nb, fw, strict=True)]
     return {
         "threads": threads,
+        "compiled": pred.compiled,
         "neighbours_s": statistics.median(nb),
         "forward_s": statistics.median(fw),
         "total_s": statistics.median(total),
         "hz": 1.0 / statistics.median(total),
+        "first_forward_s": first_s,
     }
 
 
@@ -119,7 +127,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--config", default=None, help="training config TOML (default: defaults)")
     p.add_argument("--points", type=int, default=65536)
     p.add_argument("--repeats", type=int, default=5)
-    p.add_argument("--train-steps", type=int, default=20)
+    p.add_argument("--train-steps", type=int, default=20, help="0: no training figures")
+    p.add_argument(
+        "--compile",
+        action="store_true",
+        help="also time the backbone under torch.compile (Predictor(compile=True))",
+    )
     p.add_argument("--restarts", type=int, default=1, help="scate-train --restarts of the model")
     p.add_argument("--json", type=Path)
     args = p.parse_args(argv)
@@ -136,10 +149,17 @@ def main(argv: list[str] | None = None) -> int:
         "top_speed_mps": data.top_speed_mps,
         "voxel_m": data.voxel_m,
     }
-    pred = Predictor(Checkpoint(config, meta, net.state_dict()))
+    checkpoint = Checkpoint(config, meta, net.state_dict())
     cloud = _cloud(data, args.points, np.random.default_rng(0))
-    inference = [bench_inference(pred, cloud, args.repeats, t) for t in (1, 2)]
-    training = [bench_training(config, data, args.train_steps, t, args.restarts) for t in (1, 2)]
+    preds = [Predictor(checkpoint)]
+    if args.compile:
+        preds.append(Predictor(checkpoint, compile=True))
+    inference = [bench_inference(p, cloud, args.repeats, t) for p in preds for t in (1, 2)]
+    training = []
+    if args.train_steps > 0:
+        training = [
+            bench_training(config, data, args.train_steps, t, args.restarts) for t in (1, 2)
+        ]
     load_after = os.getloadavg()
     result = {
         **run_header(argv, packages=("torch", "scipy")),
@@ -148,6 +168,9 @@ def main(argv: list[str] | None = None) -> int:
         "params": sum(p.numel() for p in net.parameters()),
         "inference": inference,
         "inference_ratio_2_over_1_thread": inference[1]["total_s"] / inference[0]["total_s"],
+        "inference_ratio_compiled_over_eager_2_threads": (
+            inference[3]["total_s"] / inference[1]["total_s"] if args.compile else None
+        ),
         "inference_target_s": 0.1,
         "training": training,
         "training_target_min": 20.0,
@@ -155,11 +178,15 @@ def main(argv: list[str] | None = None) -> int:
         "load_average_after": load_after,
     }
     print(f"model: {result['params']} parameters, cloud of {len(cloud)} points")
-    print("threads  neighbours [s]  forward [s]  total [s]   Hz   (target 0.1 s, 10 Hz)")
+    print(
+        "backbone  threads  neighbours [s]  forward [s]  total [s]   Hz   first forward [s]"
+        "   (target 0.1 s, 10 Hz)"
+    )
     for r in inference:
+        kind = "compiled" if r["compiled"] else "eager"
         print(
-            f"{r['threads']:7d}  {r['neighbours_s']:14.3f}  {r['forward_s']:11.3f}  "
-            f"{r['total_s']:9.3f}  {r['hz']:4.1f}"
+            f"{kind:>8s}  {r['threads']:7d}  {r['neighbours_s']:14.3f}  {r['forward_s']:11.3f}  "
+            f"{r['total_s']:9.3f}  {r['hz']:4.1f}  {r['first_forward_s']:17.1f}"
         )
     print(
         f"threads  s/step   one model, {args.restarts} restart(s) [min]   (target 20 min per model)"
