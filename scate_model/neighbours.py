@@ -80,18 +80,19 @@ def build_levels(
         raise ValueError("points contain NaN or inf")
     levels_xyz, neighbours, pool, upsample = [], [], [], []
     current = xyz
+    tree = cKDTree(current)
     for _ in range(num_levels):
-        tree = cKDTree(current)
         _, nbr = tree.query(current, k=k, workers=workers)
         nbr = nbr.astype(np.int64)
         keep = rng.permutation(len(current))[: len(current) // sub_ratio]
         sub = current[keep]
-        _, up = cKDTree(sub).query(current, k=1, workers=workers)
+        sub_tree = cKDTree(sub)  # also the next level's neighbour tree
+        _, up = sub_tree.query(current, k=1, workers=workers)
         levels_xyz.append(current)
         neighbours.append(nbr)
         pool.append(nbr[keep])
         upsample.append(up.astype(np.int64))
-        current = sub
+        current, tree = sub, sub_tree
     features = input_features(xyz, neighbours[0])
     return CloudLevels(levels_xyz, neighbours, pool, upsample, features)
 

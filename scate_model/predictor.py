@@ -55,15 +55,18 @@ class Predictor:
     def __init__(
         self, checkpoint: Checkpoint, *, device: str = "cpu", seed: int = 0, compile: bool = False
     ) -> None:
-        """Args:
-        checkpoint: the trained model.
-        device: torch device of the network.
-        seed: draws the backbone's random sub-sampling (the same cloud gives the same output).
-        compile: run the backbone through ``torch.compile`` (inductor, dynamic point counts).
-            The first cloud then takes about a minute to compile on two cores (cached by
-            torch across processes); after that the forward pass of a 65k-point cloud is
-            about 1.8 times faster on CPU (``benchmarks/perf/model.py --compile``). Needs a C++
-            compiler on CPU; the values equal the eager ones to float rounding.
+        """Wrap ``checkpoint`` for inference.
+
+        Args:
+            checkpoint: the trained model.
+            device: torch device of the network.
+            seed: draws the backbone's random sub-sampling (the same cloud gives the same
+                output).
+            compile: run the backbone through ``torch.compile`` (inductor, dynamic point
+                counts). The first cloud then takes about a minute to compile on two cores
+                (torch caches it across processes); the values equal the eager ones to float
+                rounding, and the speed-up is measured by ``benchmarks/perf/model.py
+                --compile``. On CPU it needs a C++ compiler.
         """
         self.checkpoint = checkpoint
         self.config = checkpoint.config

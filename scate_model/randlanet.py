@@ -88,7 +88,9 @@ class SharedMLP(nn.Module):
         super().__init__()
         self.linear = nn.Linear(c_in, c_out, bias=False)
         self.norm = nn.LayerNorm(c_out)
-        self.activation = nn.LeakyReLU(0.2) if activation else nn.Identity()
+        # in place: the LayerNorm output is not needed again (its backward reads its input),
+        # and on the (B, N, K, C) tensors one allocation less is about 10 % of the forward pass
+        self.activation = nn.LeakyReLU(0.2, inplace=True) if activation else nn.Identity()
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.activation(self.norm(self.linear(x)))
@@ -136,7 +138,7 @@ class DilatedResidualBlock(nn.Module):
         self.lfa = LocalFeatureAggregation(c_out // 2, c_out)
         self.mlp2 = SharedMLP(c_out, 2 * c_out, activation=False)
         self.shortcut = SharedMLP(c_in, 2 * c_out, activation=False)
-        self.activation = nn.LeakyReLU(0.2)
+        self.activation = nn.LeakyReLU(0.2, inplace=True)
 
     def forward(self, xyz: torch.Tensor, neighbours: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
         y = self.mlp2(self.lfa(xyz, neighbours, self.mlp1(x)))

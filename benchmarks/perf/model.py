@@ -188,9 +188,11 @@ def main(argv: list[str] | None = None) -> int:
             f"{kind:>8s}  {r['threads']:7d}  {r['neighbours_s']:14.3f}  {r['forward_s']:11.3f}  "
             f"{r['total_s']:9.3f}  {r['hz']:4.1f}  {r['first_forward_s']:17.1f}"
         )
-    print(
-        f"threads  s/step   one model, {args.restarts} restart(s) [min]   (target 20 min per model)"
-    )
+    if training:
+        print(
+            f"threads  s/step   one model, {args.restarts} restart(s) [min]"
+            "   (target 20 min per model)"
+        )
     for r in training:
         print(f"{r['threads']:7d}  {r['s_per_step']:6.3f}   {r['train_time_min']:15.1f}")
     print(f"load average before {load_before[0]:.2f}, after {load_after[0]:.2f}")

@@ -71,7 +71,8 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"{pred.vehicle:12s} {pred.method:10s} AUROC {result.auroc:.4f}  mean TPR "
             f"{result.mean_tpr:.4f} (traversable {result.tpr_traversable:.3f}, non-traversable "
-            f"{result.tpr_non_traversable:.3f})  reg NLL {result.reg_nll:.3f}  MAE {result.reg_mae_rel:.3f}"
+            f"{result.tpr_non_traversable:.3f})  reg NLL {result.reg_nll:.3f}  "
+            f"MAE {result.reg_mae_rel:.3f}"
             f"  1-sigma coverage {result.reg_coverage_1sigma:.3f}"
         )
         if not args.no_figures:
