@@ -88,8 +88,8 @@ class SharedMLP(nn.Module):
         super().__init__()
         self.linear = nn.Linear(c_in, c_out, bias=False)
         self.norm = nn.LayerNorm(c_out)
-        # in place: the LayerNorm output is not needed again (its backward reads its input),
-        # and on the (B, N, K, C) tensors one allocation less is about 10 % of the forward pass
+        # in place: the LayerNorm output is not needed again (its backward reads its input);
+        # one (B, N, K, C) allocation less, measured 2-5 % of the forward pass, same values
         self.activation = nn.LeakyReLU(0.2, inplace=True) if activation else nn.Identity()
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
