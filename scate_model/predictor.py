@@ -63,10 +63,10 @@ class Predictor:
             seed: draws the backbone's random sub-sampling (the same cloud gives the same
                 output).
             compile: run the backbone through ``torch.compile`` (inductor, dynamic point
-                counts). The first cloud then takes about a minute to compile on two cores
-                (torch caches it across processes); the values equal the eager ones to float
-                rounding, and the speed-up is measured by ``benchmarks/perf/model.py
-                --compile``. On CPU it needs a C++ compiler.
+                counts). The first cloud then waits for the compile (67-137 s measured on
+                two cores under load; torch caches it across processes). The values equal
+                the eager ones to float rounding; the speed-up is measured by
+                ``benchmarks/perf/model.py --compile``. On CPU it needs a C++ compiler.
         """
         self.checkpoint = checkpoint
         self.config = checkpoint.config

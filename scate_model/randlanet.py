@@ -89,7 +89,7 @@ class SharedMLP(nn.Module):
         self.linear = nn.Linear(c_in, c_out, bias=False)
         self.norm = nn.LayerNorm(c_out)
         # in place: the LayerNorm output is not needed again (its backward reads its input);
-        # one (B, N, K, C) allocation less, measured 2-5 % of the forward pass, same values
+        # one (B, N, K, C) allocation less (2-5 % of the eager forward in an A/B), same values
         self.activation = nn.LeakyReLU(0.2, inplace=True) if activation else nn.Identity()
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:

@@ -155,6 +155,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.compile:
         preds.append(Predictor(checkpoint, compile=True))
     inference = [bench_inference(p, cloud, args.repeats, t) for p in preds for t in (1, 2)]
+    total = {(r["compiled"], r["threads"]): r["total_s"] for r in inference}
     training = []
     if args.train_steps > 0:
         training = [
@@ -167,9 +168,9 @@ def main(argv: list[str] | None = None) -> int:
         "points": len(cloud),
         "params": sum(p.numel() for p in net.parameters()),
         "inference": inference,
-        "inference_ratio_2_over_1_thread": inference[1]["total_s"] / inference[0]["total_s"],
+        "inference_ratio_2_over_1_thread": total[(False, 2)] / total[(False, 1)],
         "inference_ratio_compiled_over_eager_2_threads": (
-            inference[3]["total_s"] / inference[1]["total_s"] if args.compile else None
+            total[(True, 2)] / total[(False, 2)] if args.compile else None
         ),
         "inference_target_s": 0.1,
         "training": training,
