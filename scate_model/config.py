@@ -8,11 +8,13 @@ sub-table of :class:`ModelConfig` fields; unknown keys are rejected with a messa
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
 from scate_gym.config import from_dict, load_toml
+from scate_model.neighbours import NUM_INPUT_FEATURES
 
 __all__ = ["METHODS", "ModelConfig", "TrainConfig", "load_train_config"]
 
@@ -35,6 +37,26 @@ class ModelConfig:
     k_neighbours: int = 16
     feature_dim: int = 32
     """d, the per-point feature the heads read."""
+    ground_cell_m: float = 0.0
+    """> 0 adds a fourth input feature per point: its height above the lowest point of the
+    3 x 3 block of ``ground_cell_m`` grid cells (in x, y) around its own cell, i.e. above the
+    local ground within at least one cell on every side
+    (:func:`scate_model.neighbours.ground_height`). The three default features only see the
+    K nearest neighbours, so the underside of a tree crown 4 m up looks locally like terrain;
+    this one does not. 0 (default, and every checkpoint before session 9): the three features
+    only."""
+    geometry_bias: bool = False
+    """A bias in the backbone's layers that read metres (the input features and the neighbour
+    offsets): without it, Linear + per-point LayerNorm is blind to the size of its input
+    (``LayerNorm(W a x) = LayerNorm(W x)``, :class:`scate_model.randlanet.SharedMLP`), so a
+    0.1 m and a 1 m step look alike, and a fourth input much larger than the other three
+    (``ground_cell_m``) sets the direction of every point's input alike. Measured (compact car,
+    500 steps, seeds 0 and 1): ``ground_cell_m = 1`` without this bias collapsed on both seeds,
+    with the raw height and with ``ground_squash_m = 1``. False: every checkpoint before
+    session 9."""
+    ground_squash_m: float = 0.0
+    """With ``ground_cell_m``: > 0 feeds ``tanh(h / ground_squash_m)`` instead of the height
+    ``h`` itself (bounded, about linear below this height)."""
     state_dim: int = 3
     """Vehicle state concatenated to the point feature for regression: speed / top speed,
     cos and sin of the heading in the cloud's frame."""
@@ -146,6 +168,13 @@ class ModelConfig:
             raise ValueError(f"radius_quantile must be in [0, 1), got {self.radius_quantile}")
         if self.temperature <= 0:
             raise ValueError(f"temperature must be > 0, got {self.temperature}")
+        if not (self.ground_cell_m >= 0 and math.isfinite(self.ground_cell_m)):
+            raise ValueError(f"ground_cell_m must be >= 0 [m], got {self.ground_cell_m}")
+
+    @property
+    def num_input_features(self) -> int:
+        """F, input features per point (:func:`scate_model.neighbours.input_features`)."""
+        return NUM_INPUT_FEATURES + (1 if self.ground_cell_m > 0 else 0)
 
     @property
     def min_points(self) -> int:

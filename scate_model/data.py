@@ -155,12 +155,14 @@ class TrainingData:
         rotate: bool = True,
         scale_range: tuple[float, float] = (1.0, 1.0),
         centre_jitter_m: float = 0.0,
+        ground_cell_m: float = 0.0,
+        ground_squash_m: float = 0.0,
     ) -> Crop:
         """One random crop centred on the driven path (see the module docstring).
 
         ``centre_jitter_m`` moves the centre uniformly within that radius of the path sample, so
         that crops also hold what the vehicle drove *beside* (obstacles): the unlabeled points
-        the classification learns from.
+        the classification learns from. ``ground_cell_m`` as ``ModelConfig.ground_cell_m``.
 
         Raises:
             DataError: the chosen tile has fewer than ``crop_points`` points.
@@ -189,7 +191,15 @@ class TrainingData:
         c, s = np.cos(angle), np.sin(angle)
         rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
         pts = (pts @ rot.T * scale).astype(np.float32)
-        levels = build_levels(pts, num_levels=num_levels, sub_ratio=sub_ratio, k=k, rng=rng)
+        levels = build_levels(
+            pts,
+            num_levels=num_levels,
+            sub_ratio=sub_ratio,
+            k=k,
+            rng=rng,
+            ground_cell_m=ground_cell_m,
+            ground_squash_m=ground_squash_m,
+        )
         heading = tile.heading[idx] + np.float32(angle)
         return Crop(
             levels=levels,

@@ -18,7 +18,6 @@ import torch.nn.functional as F
 from torch import nn
 
 from scate_model.config import ModelConfig
-from scate_model.neighbours import NUM_INPUT_FEATURES
 from scate_model.randlanet import Levels, RandLANet
 
 __all__ = ["GeneratorDropout", "ScaTENet"]
@@ -65,7 +64,7 @@ class ScaTENet(nn.Module):
         self.method = method
         self.num_wheels = num_wheels
         d = config.feature_dim
-        self.backbone = RandLANet(NUM_INPUT_FEATURES, config.widths, d)
+        self.backbone = RandLANet(config.num_input_features, config.widths, d, config.geometry_bias)
         self.regression = nn.ModuleList(
             _head(d + config.state_dim, config.head_hidden, 2, config.dropout)
             for _ in range(num_wheels)

@@ -9,15 +9,24 @@ from __future__ import annotations
 
 import numpy as np
 import torch
+from scipy.ndimage import minimum_filter
 from scipy.spatial import cKDTree
 
 from scate_model.randlanet import Levels
 
-__all__ = ["NUM_INPUT_FEATURES", "CloudLevels", "build_levels", "collate", "input_features"]
+__all__ = [
+    "NUM_INPUT_FEATURES",
+    "CloudLevels",
+    "build_levels",
+    "collate",
+    "ground_height",
+    "input_features",
+]
 
 NUM_INPUT_FEATURES = 3
 """Input features per point: height above the lowest of its K neighbours, height relative to
-their mean, and their height spread (std) [m]."""
+their mean, and their height spread (std) [m]; a fourth, the height above the local ground
+(:func:`ground_height`), when ``ModelConfig.ground_cell_m > 0``."""
 
 
 class CloudLevels:
@@ -31,13 +40,43 @@ class CloudLevels:
         self.features = features
 
 
-def input_features(xyz: np.ndarray, neighbours: np.ndarray) -> np.ndarray:
-    """(N, 3) float32 features from (N, 3) points [m] and (N, K) neighbour indices."""
+def ground_height(xyz: np.ndarray, cell_m: float) -> np.ndarray:
+    """(N,) height [m] of each point of (N, 3) points [m] above the lowest point of the 3 x 3
+    block of ``cell_m`` grid cells around its own (cells in x, y from the cloud's minimum
+    corner), so above the lowest point within at least ``cell_m`` horizontally. Translation
+    invariant up to the grid's alignment; >= 0."""
+    if not cell_m > 0:
+        raise ValueError(f"cell_m must be > 0 [m], got {cell_m}")
+    xy = xyz[:, :2].astype(np.float64)
+    ij = np.floor((xy - xy.min(axis=0)) / cell_m).astype(np.int64)
+    shape = ij.max(axis=0) + 1
+    if shape[0] * shape[1] > 50_000_000:
+        raise ValueError(
+            f"the cloud spans {shape[0]} x {shape[1]} cells of {cell_m} m: at most 5e7 cells "
+            "(crop it, or use a larger ground_cell_m)"
+        )
+    flat = ij[:, 0] * shape[1] + ij[:, 1]
+    lowest = np.full(int(shape[0] * shape[1]), np.inf)
+    np.minimum.at(lowest, flat, xyz[:, 2].astype(np.float64))
+    block = minimum_filter(lowest.reshape(shape), size=3, mode="constant", cval=np.inf)
+    return (xyz[:, 2] - block[ij[:, 0], ij[:, 1]]).astype(np.float32)
+
+
+def input_features(
+    xyz: np.ndarray,
+    neighbours: np.ndarray,
+    ground_cell_m: float = 0.0,
+    ground_squash_m: float = 0.0,
+) -> np.ndarray:
+    """(N, F) float32 features from (N, 3) points [m] and (N, K) neighbour indices: F = 3, or
+    4 with the height above the local ground when ``ground_cell_m > 0``."""
     z = xyz[:, 2]
     zn = z[neighbours]
-    return np.stack([z - zn.min(axis=1), z - zn.mean(axis=1), zn.std(axis=1)], axis=1).astype(
-        np.float32
-    )
+    cols = [z - zn.min(axis=1), z - zn.mean(axis=1), zn.std(axis=1)]
+    if ground_cell_m > 0:
+        h = ground_height(xyz, ground_cell_m)
+        cols.append(np.tanh(h / ground_squash_m) if ground_squash_m > 0 else h)
+    return np.stack(cols, axis=1).astype(np.float32)
 
 
 def min_points(num_levels: int, sub_ratio: int, k: int) -> int:
@@ -53,6 +92,8 @@ def build_levels(
     k: int,
     rng: np.random.Generator,
     workers: int = 1,
+    ground_cell_m: float = 0.0,
+    ground_squash_m: float = 0.0,
 ) -> CloudLevels:
     """Multi-level indices of one cloud.
 
@@ -63,6 +104,8 @@ def build_levels(
         k: neighbours per point.
         rng: draws the random sub-sampling.
         workers: KD-tree query threads.
+        ground_cell_m: > 0 adds the height above the local ground to the input features
+            (:func:`input_features`, ``ModelConfig.ground_cell_m``).
 
     Raises:
         ValueError: fewer than :func:`min_points` points, or non-finite coordinates.
@@ -93,7 +136,7 @@ def build_levels(
         pool.append(nbr[keep])
         upsample.append(up.astype(np.int64))
         current, tree = sub, sub_tree
-    features = input_features(xyz, neighbours[0])
+    features = input_features(xyz, neighbours[0], ground_cell_m, ground_squash_m)
     return CloudLevels(levels_xyz, neighbours, pool, upsample, features)
 
 

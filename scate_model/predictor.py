@@ -146,6 +146,8 @@ class Predictor:
                 k=m.k_neighbours,
                 rng=np.random.default_rng(self.seed),
                 workers=-1,
+                ground_cell_m=m.ground_cell_m,
+                ground_squash_m=m.ground_squash_m,
             )
         except ValueError as exc:
             raise PredictionError(str(exc)) from exc

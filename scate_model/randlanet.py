@@ -79,14 +79,20 @@ class SharedMLP(nn.Module):
 
     The official network uses BatchNorm. Here each point is normalised over its own channels
     instead, so there are no batch statistics: a training crop, a whole tile and a live scan get
-    the same normalisation, and train and eval mode compute the same function. (With BatchNorm,
+    the same normalisation, and train and eval mode compute the same function.
+
+    Without a bias (the default) the layer is blind to the scale of its input:
+    ``LayerNorm(W (a x)) = LayerNorm(W x)`` for any ``a > 0`` (up to LayerNorm's epsilon), so a
+    point's features keep their direction and lose their size. ``bias=True`` gives
+    ``LayerNorm(W x + b)``, which does depend on the size; :class:`RandLANet` uses it, with
+    ``geometry_bias``, on the two layers that read raw geometry in metres. (With BatchNorm,
     running statistics lagged behind the weights in short CPU trainings and the eval-mode
     output collapsed: measured on nnPU, trees scored 0.0 in train mode and 1.0 in eval mode.)
     """
 
-    def __init__(self, c_in: int, c_out: int, activation: bool = True) -> None:
+    def __init__(self, c_in: int, c_out: int, activation: bool = True, bias: bool = False) -> None:
         super().__init__()
-        self.linear = nn.Linear(c_in, c_out, bias=False)
+        self.linear = nn.Linear(c_in, c_out, bias=bias)
         self.norm = nn.LayerNorm(c_out)
         # in place: the LayerNorm output is not needed again (its backward reads its input);
         # one (B, N, K, C) allocation less (2-5 % of the eager forward in an A/B), same values
@@ -112,10 +118,10 @@ class AttentivePooling(nn.Module):
 class LocalFeatureAggregation(nn.Module):
     """Two rounds of relative spatial encoding + attentive pooling (the paper's LFA block)."""
 
-    def __init__(self, c_in: int, c_out: int) -> None:
+    def __init__(self, c_in: int, c_out: int, geometry_bias: bool = False) -> None:
         super().__init__()
         half = c_out // 2
-        self.pos1 = SharedMLP(4, c_in)
+        self.pos1 = SharedMLP(4, c_in, bias=geometry_bias)
         self.pool1 = AttentivePooling(2 * c_in, half)
         self.pos2 = SharedMLP(c_in, half)
         self.pool2 = AttentivePooling(2 * half, c_out)
@@ -132,10 +138,10 @@ class LocalFeatureAggregation(nn.Module):
 class DilatedResidualBlock(nn.Module):
     """``c_in`` -> ``2 * c_out`` channels: MLP, LFA, MLP, plus a shortcut MLP."""
 
-    def __init__(self, c_in: int, c_out: int) -> None:
+    def __init__(self, c_in: int, c_out: int, geometry_bias: bool = False) -> None:
         super().__init__()
         self.mlp1 = SharedMLP(c_in, c_out // 2)
-        self.lfa = LocalFeatureAggregation(c_out // 2, c_out)
+        self.lfa = LocalFeatureAggregation(c_out // 2, c_out, geometry_bias)
         self.mlp2 = SharedMLP(c_out, 2 * c_out, activation=False)
         self.shortcut = SharedMLP(c_in, 2 * c_out, activation=False)
         self.activation = nn.LeakyReLU(0.2, inplace=True)
@@ -152,16 +158,26 @@ class RandLANet(nn.Module):
         in_features: F, input features per point.
         widths: encoder widths ``d_out`` per level (block outputs have ``2 * d_out`` channels).
         feature_dim: d, channels of the output point feature.
+        geometry_bias: a bias in the input layer and in each block's first position encoding,
+            the layers that read metres (input features, neighbour offsets and distances), so
+            that they see the size of the geometry and not only its direction
+            (:class:`SharedMLP`); False: the layout of every checkpoint before session 9.
     """
 
-    def __init__(self, in_features: int, widths: tuple[int, ...], feature_dim: int) -> None:
+    def __init__(
+        self,
+        in_features: int,
+        widths: tuple[int, ...],
+        feature_dim: int,
+        geometry_bias: bool = False,
+    ) -> None:
         super().__init__()
-        self.fc0 = SharedMLP(in_features, 8)
+        self.fc0 = SharedMLP(in_features, 8, bias=geometry_bias)
         self.encoder = nn.ModuleList()
         c = 8
         skips = []
         for w in widths:
-            self.encoder.append(DilatedResidualBlock(c, w))
+            self.encoder.append(DilatedResidualBlock(c, w, geometry_bias))
             skips.append(2 * w)
             c = 2 * w
         self.bottleneck = SharedMLP(c, c)

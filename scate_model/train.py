@@ -162,7 +162,13 @@ def second_view(crops: list[Crop], config: TrainConfig, rng: np.random.Generator
         pts = (crop.levels.xyz[0].astype(np.float64) @ rot.T * scale).astype(np.float32)
         views.append(
             build_levels(
-                pts, num_levels=len(m.widths), sub_ratio=m.sub_ratio, k=m.k_neighbours, rng=rng
+                pts,
+                num_levels=len(m.widths),
+                sub_ratio=m.sub_ratio,
+                k=m.k_neighbours,
+                rng=rng,
+                ground_cell_m=m.ground_cell_m,
+                ground_squash_m=m.ground_squash_m,
             )
         )
     return collate(views)
@@ -197,6 +203,8 @@ def draw_crops(data: TrainingData, config: TrainConfig, rng: np.random.Generator
                 rotate=config.rotate,
                 scale_range=config.scale_range,
                 centre_jitter_m=config.centre_jitter_m,
+                ground_cell_m=m.ground_cell_m,
+                ground_squash_m=m.ground_squash_m,
             )
             for _ in range(config.batch_size)
         ]

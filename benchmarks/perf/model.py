@@ -68,6 +68,8 @@ def bench_inference(pred: Predictor, cloud: np.ndarray, repeats: int, threads: i
             k=m.k_neighbours,
             rng=np.random.default_rng(r),
             workers=threads,
+            ground_cell_m=m.ground_cell_m,
+            ground_squash_m=m.ground_squash_m,
         )
         batch = collate([levels])
         t1 = time.perf_counter()

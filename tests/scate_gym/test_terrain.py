@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from pathlib import Path
@@ -23,7 +24,16 @@ from scate_gym.terrain import (
     scene_path,
 )
 
-SHIPPED = ["eval", "random", "scenario_1", "scenario_2", "scenario_3", "scenario_4", "train"]
+SHIPPED = [
+    "eval",
+    "random",
+    "scenario_1",
+    "scenario_2",
+    "scenario_3",
+    "scenario_4",
+    "train",
+    "val",
+]
 
 
 @functools.cache
@@ -96,6 +106,16 @@ def test_generate_rejects_negative_seed() -> None:
 def test_scene_names_lists_the_shipped_scenes() -> None:
     assert scene_names() == SHIPPED
     assert scene_path("train").name == "train.toml"
+
+
+def test_val_scene_is_eval_with_another_layout() -> None:
+    """Model choices are made on val and reported on eval: the same generator, another draw."""
+    val, ev = load_scene("val"), load_scene("eval")
+    assert val.layout_seed != ev.layout_seed
+    assert dataclasses.replace(val, name="eval", layout_seed=ev.layout_seed) == ev
+    a, b = _shipped("val"), _shipped("eval")
+    assert not np.array_equal(a.classes, b.classes)
+    assert {o.position_m for o in a.obstacles}.isdisjoint({o.position_m for o in b.obstacles})
 
 
 @pytest.mark.parametrize("name", SHIPPED)

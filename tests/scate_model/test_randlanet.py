@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from scate_model.randlanet import gather
+from scate_model.randlanet import RandLANet, SharedMLP, gather
 
 
 def test_gather_picks_each_batch_rows_like_torch_gather() -> None:
@@ -21,3 +21,26 @@ def test_gather_picks_each_batch_rows_like_torch_gather() -> None:
     counts = torch.zeros(3, 50)
     counts.scatter_add_(1, idx.reshape(3, -1), torch.ones(3, 80))
     torch.testing.assert_close(x.grad, counts.unsqueeze(-1).expand(-1, -1, 7))
+
+
+def test_shared_mlp_sees_the_size_of_its_input_only_with_a_bias() -> None:
+    """Linear without bias + per-point LayerNorm maps x and 5 x alike (the reason for
+    ``ModelConfig.geometry_bias``); with a bias the two differ."""
+    torch.manual_seed(0)
+    x = torch.randn(64, 4)
+    blind, seeing = SharedMLP(4, 8), SharedMLP(4, 8, bias=True)
+    with torch.no_grad():
+        seeing.linear.bias.copy_(torch.linspace(-1.0, 1.0, 8))
+        torch.testing.assert_close(blind(5.0 * x), blind(x), atol=2e-3, rtol=0.0)  # LN epsilon
+        assert (seeing(5.0 * x) - seeing(x)).abs().max() > 0.1
+
+
+def test_geometry_bias_puts_biases_in_the_layers_that_read_metres_only() -> None:
+    plain = RandLANet(4, (8, 16), 16)
+    biased = RandLANet(4, (8, 16), 16, geometry_bias=True)
+    extra = set(biased.state_dict()) - set(plain.state_dict())
+    assert extra == {
+        "fc0.linear.bias",
+        "encoder.0.lfa.pos1.linear.bias",
+        "encoder.1.lfa.pos1.linear.bias",
+    }
