@@ -1,6 +1,6 @@
 """Where a checkpoint's normal scores fall, per semantic class, on a labelled dataset.
 
-    python benchmarks/diag_class_scores.py CKPT DATA [--percentiles 5 25 50 75 95]
+    python benchmarks/diag_class_scores.py CKPT DATA [--percentiles 5 25 50 75 95] [--scene eval]
 
 Scores every core point of ``DATA`` (an eval or val dataset) as ``scate-eval`` does and prints,
 per semantic class, the point count and score percentiles, then the paper's mean TPR
@@ -12,6 +12,7 @@ result (Table I uses 0.5).
 from __future__ import annotations
 
 import argparse
+import itertools
 import sys
 
 import numpy as np
@@ -43,6 +44,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("data")
     p.add_argument("--percentiles", type=float, nargs="+", default=[5, 25, 50, 75, 95])
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--scene", help="scene of DATA: adds the obstacle rates by height")
     args = p.parse_args(sys.argv[1:] if argv is None else argv)
     torch.set_num_threads(args.threads)
     pred = Predictor.from_checkpoint(args.ckpt)
@@ -62,7 +64,34 @@ def main(argv: list[str] | None = None) -> int:
     at_half = balanced_accuracy(cloud.score, cloud.semantic, np.array([0.5]))[0]
     print(f"\nmean TPR at 0.5: {at_half:.4f}")
     print(f"best on this data: {ba[best]:.4f} at {grid[best]:.3f}")
+    if args.scene:
+        obstacle_rates_by_height(cloud.xyz, cloud.score, cloud.semantic, args.scene)
     return 0
+
+
+def obstacle_rates_by_height(
+    xyz: np.ndarray, score: np.ndarray, semantic: np.ndarray, scene: str
+) -> None:
+    """Print, per obstacle class and bin of height above the true ground [m] of ``scene``
+    (points (N, 3) in the scene's frame, up to the dataset's SLAM drift), the point count and
+    the share scored >= 0.5."""
+    from scate_gym.terrain import generate, load_scene
+
+    spec = load_scene(scene)
+    terrain = generate(spec, spec.layout_seed if spec.layout_seed is not None else 0)
+    height = xyz[:, 2] - terrain.height_at(xyz[:, 0], xyz[:, 1])
+    edges = [-np.inf, 0.1, 0.3, 0.6, 1.0, 2.0, 4.0, np.inf]
+    names = ["< 0.1", "0.1-0.3", "0.3-0.6", "0.6-1", "1-2", "2-4", ">= 4"]
+    print("\nobstacle points scored traversable, by height above the ground [m] (count, share):\n")
+    print("| class | " + " | ".join(names) + " |")
+    print("| --- |" + " --- |" * len(names))
+    for c in NEGATIVE_CLASSES:
+        sel = semantic == int(c)
+        cells = []
+        for lo, hi in itertools.pairwise(edges):
+            b = sel & (height >= lo) & (height < hi)
+            cells.append(f"{int(b.sum())}, {(score[b] >= 0.5).mean():.2f}" if b.any() else "")
+        print(f"| {SemanticClass(c).name} | " + " | ".join(cells) + " |")
 
 
 if __name__ == "__main__":

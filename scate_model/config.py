@@ -47,16 +47,26 @@ class ModelConfig:
     only."""
     geometry_bias: bool = False
     """A bias in the backbone's layers that read metres (the input features and the neighbour
-    offsets): without it, Linear + per-point LayerNorm is blind to the size of its input
-    (``LayerNorm(W a x) = LayerNorm(W x)``, :class:`scate_model.randlanet.SharedMLP`), so a
-    0.1 m and a 1 m step look alike, and a fourth input much larger than the other three
-    (``ground_cell_m``) sets the direction of every point's input alike. Measured (compact car,
-    500 steps, seeds 0 and 1): ``ground_cell_m = 1`` without this bias collapsed on both seeds,
-    with the raw height and with ``ground_squash_m = 1``. False: every checkpoint before
-    session 9."""
+    offsets). Without it, Linear + per-point LayerNorm is blind to the size of its input
+    (``LayerNorm(W a x) = LayerNorm(W x)`` for ``a > 0``, :class:`scate_model.randlanet.SharedMLP`):
+    inputs that differ by a factor look alike (a 0.1 m and a 1 m step of the same shape), and a
+    fourth input much larger than the other three (``ground_cell_m``) gives nearly every point
+    the same input direction. Measured on the compact car (500 steps, the shipped ScaTE config
+    otherwise, AUROC on the ``val`` scene):
+
+    - ``ground_cell_m = 1`` without this bias: collapsed on seeds 0 and 1 (the CE at the
+      entropy of the Sinkhorn marginals from step 100 on), with the raw height and with
+      ``ground_squash_m = 1``; the suv's seed 0 too (stopped at 150 steps);
+    - this bias alone, three features: collapsed on seed 1 (the one seed tried);
+    - both (the shipped configs since session 9): 0.993 / 0.997 (seeds 0 / 1), against 0.963 /
+      0.969 for the three-feature network of session 8.
+
+    False: every checkpoint before session 9."""
     ground_squash_m: float = 0.0
     """With ``ground_cell_m``: > 0 feeds ``tanh(h / ground_squash_m)`` instead of the height
-    ``h`` itself (bounded, about linear below this height)."""
+    ``h`` itself: bounded, about linear below this height, so a 7 m tree top is not 200 times
+    a 3 cm ground ripple (the shipped configs: 1 m). With ``geometry_bias`` only the squashed
+    form was trained."""
     state_dim: int = 3
     """Vehicle state concatenated to the point feature for regression: speed / top speed,
     cos and sin of the heading in the cloud's frame."""
