@@ -162,7 +162,8 @@ class TrainingData:
 
         ``centre_jitter_m`` moves the centre uniformly within that radius of the path sample, so
         that crops also hold what the vehicle drove *beside* (obstacles): the unlabeled points
-        the classification learns from. ``ground_cell_m`` as ``ModelConfig.ground_cell_m``.
+        the classification learns from. ``ground_cell_m`` and ``ground_squash_m`` as in
+        :class:`~scate_model.config.ModelConfig`.
 
         Raises:
             DataError: the chosen tile has fewer than ``crop_points`` points.

@@ -69,7 +69,8 @@ def input_features(
     ground_squash_m: float = 0.0,
 ) -> np.ndarray:
     """(N, F) float32 features from (N, 3) points [m] and (N, K) neighbour indices: F = 3, or
-    4 with the height above the local ground when ``ground_cell_m > 0``."""
+    4 with the height above the local ground (:func:`ground_height`) when ``ground_cell_m > 0``,
+    as ``tanh(h / ground_squash_m)`` when ``ground_squash_m > 0``."""
     z = xyz[:, 2]
     zn = z[neighbours]
     cols = [z - zn.min(axis=1), z - zn.mean(axis=1), zn.std(axis=1)]
@@ -106,6 +107,7 @@ def build_levels(
         workers: KD-tree query threads.
         ground_cell_m: > 0 adds the height above the local ground to the input features
             (:func:`input_features`, ``ModelConfig.ground_cell_m``).
+        ground_squash_m: > 0 feeds that height as ``tanh(h / ground_squash_m)``.
 
     Raises:
         ValueError: fewer than :func:`min_points` points, or non-finite coordinates.
