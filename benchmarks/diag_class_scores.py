@@ -61,8 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     grid = np.linspace(0.0, 1.0, 1001)
     ba = balanced_accuracy(cloud.score, cloud.semantic, grid)
     best = int(ba.argmax())
-    at_half = balanced_accuracy(cloud.score, cloud.semantic, np.array([0.5]))[0]
-    print(f"\nmean TPR at 0.5: {at_half:.4f}")
+    print(f"\nmean TPR at 0.5: {result.mean_tpr:.4f}")
     print(f"best on this data: {ba[best]:.4f} at {grid[best]:.3f}")
     if args.scene:
         obstacle_rates_by_height(cloud.xyz, cloud.score, cloud.semantic, args.scene)

@@ -5,7 +5,7 @@ memory (a few million points at most), checks it (positives exist, labels are fi
 present) and draws crops: a centre on the driven path (a wheel contact sample of the tile), the
 ``crop_points`` points nearest to it in the horizontal plane, shifted so that the centre point is
 the origin, rotated about z by a random angle and scaled by a random factor (the paper's
-augmentation), with the RandLA-Net indices built by :func:`scate_model.neighbours.build_levels`.
+augmentation), with the RandLA-Net indices built by :func:`scate_model.neighbours.levels_for`.
 
 Labels per crop point: ``positive`` (N,) bool; ``target`` (N, W) float32, the regression label of
 each wheel divided by the static wheel load, NaN where that wheel never touched; ``state`` (N, W,
@@ -24,7 +24,8 @@ from scipy.spatial import cKDTree
 
 from scate_gym.collect.dataset import PUDataset
 from scate_gym.vehicle import GRAVITY_MPS2
-from scate_model.neighbours import CloudLevels, build_levels
+from scate_model.config import ModelConfig
+from scate_model.neighbours import CloudLevels, levels_for
 
 __all__ = ["Crop", "DataError", "TrainingData", "state_features"]
 
@@ -149,21 +150,17 @@ class TrainingData:
         rng: np.random.Generator,
         *,
         crop_points: int,
-        num_levels: int,
-        sub_ratio: int,
-        k: int,
+        model: ModelConfig,
         rotate: bool = True,
         scale_range: tuple[float, float] = (1.0, 1.0),
         centre_jitter_m: float = 0.0,
-        ground_cell_m: float = 0.0,
-        ground_squash_m: float = 0.0,
     ) -> Crop:
         """One random crop centred on the driven path (see the module docstring).
 
         ``centre_jitter_m`` moves the centre uniformly within that radius of the path sample, so
         that crops also hold what the vehicle drove *beside* (obstacles): the unlabeled points
-        the classification learns from. ``ground_cell_m`` and ``ground_squash_m`` as in
-        :class:`~scate_model.config.ModelConfig`.
+        the classification learns from. ``model`` gives the RandLA-Net levels and input features
+        (:func:`scate_model.neighbours.levels_for`).
 
         Raises:
             DataError: the chosen tile has fewer than ``crop_points`` points.
@@ -192,15 +189,7 @@ class TrainingData:
         c, s = np.cos(angle), np.sin(angle)
         rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
         pts = (pts @ rot.T * scale).astype(np.float32)
-        levels = build_levels(
-            pts,
-            num_levels=num_levels,
-            sub_ratio=sub_ratio,
-            k=k,
-            rng=rng,
-            ground_cell_m=ground_cell_m,
-            ground_squash_m=ground_squash_m,
-        )
+        levels = levels_for(pts, model, rng=rng)
         heading = tile.heading[idx] + np.float32(angle)
         return Crop(
             levels=levels,

@@ -7,12 +7,17 @@ batch (:func:`collate`).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import torch
 from scipy.ndimage import minimum_filter
 from scipy.spatial import cKDTree
 
 from scate_model.randlanet import Levels
+
+if TYPE_CHECKING:  # config imports this module (NUM_INPUT_FEATURES)
+    from scate_model.config import ModelConfig
 
 __all__ = [
     "NUM_INPUT_FEATURES",
@@ -21,6 +26,7 @@ __all__ = [
     "collate",
     "ground_height",
     "input_features",
+    "levels_for",
 ]
 
 NUM_INPUT_FEATURES = 3
@@ -140,6 +146,23 @@ def build_levels(
         current, tree = sub, sub_tree
     features = input_features(xyz, neighbours[0], ground_cell_m, ground_squash_m)
     return CloudLevels(levels_xyz, neighbours, pool, upsample, features)
+
+
+def levels_for(
+    xyz: np.ndarray, model: ModelConfig, *, rng: np.random.Generator, workers: int = 1
+) -> CloudLevels:
+    """:func:`build_levels` of (N, 3) points [m] with ``model``'s levels, sub-sampling ratio,
+    neighbour count and input features."""
+    return build_levels(
+        xyz,
+        num_levels=len(model.widths),
+        sub_ratio=model.sub_ratio,
+        k=model.k_neighbours,
+        rng=rng,
+        workers=workers,
+        ground_cell_m=model.ground_cell_m,
+        ground_squash_m=model.ground_squash_m,
+    )
 
 
 def collate(clouds: list[CloudLevels]) -> Levels:

@@ -18,7 +18,7 @@ import torch
 from scate_gym.collect.mapping import voxel_keys
 from scate_model.checkpoint import Checkpoint, load_checkpoint
 from scate_model.model import ScaTENet
-from scate_model.neighbours import build_levels, collate
+from scate_model.neighbours import collate, levels_for
 from scate_model.randlanet import Levels
 
 __all__ = ["PredictionError", "Predictor"]
@@ -137,17 +137,12 @@ class Predictor:
         Raises:
             PredictionError: fewer points than the network needs, NaN/inf points.
         """
-        m = self.config.model
         try:
-            levels = build_levels(
+            levels = levels_for(
                 np.asarray(points, dtype=np.float32),
-                num_levels=len(m.widths),
-                sub_ratio=m.sub_ratio,
-                k=m.k_neighbours,
+                self.config.model,
                 rng=np.random.default_rng(self.seed),
                 workers=-1,
-                ground_cell_m=m.ground_cell_m,
-                ground_squash_m=m.ground_squash_m,
             )
         except ValueError as exc:
             raise PredictionError(str(exc)) from exc

@@ -56,7 +56,7 @@ from scate_model.losses import (
     squared_distance,
 )
 from scate_model.model import ScaTENet
-from scate_model.neighbours import build_levels, collate
+from scate_model.neighbours import collate, levels_for
 from scate_model.randlanet import Levels
 
 __all__ = [
@@ -152,7 +152,6 @@ class ClusterLabels:
 def second_view(crops: list[Crop], config: TrainConfig, rng: np.random.Generator) -> Levels:
     """Another random rotation about z, scale and sub-sampling of each crop's points, same
     point order (row i of both views is the same map point)."""
-    m = config.model
     views = []
     for crop in crops:
         angle = float(rng.uniform(-np.pi, np.pi))
@@ -160,17 +159,7 @@ def second_view(crops: list[Crop], config: TrainConfig, rng: np.random.Generator
         c, s = np.cos(angle), np.sin(angle)
         rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
         pts = (crop.levels.xyz[0].astype(np.float64) @ rot.T * scale).astype(np.float32)
-        views.append(
-            build_levels(
-                pts,
-                num_levels=len(m.widths),
-                sub_ratio=m.sub_ratio,
-                k=m.k_neighbours,
-                rng=rng,
-                ground_cell_m=m.ground_cell_m,
-                ground_squash_m=m.ground_squash_m,
-            )
-        )
+        views.append(levels_for(pts, config.model, rng=rng))
     return collate(views)
 
 
@@ -191,20 +180,15 @@ def training_batch(
 
 def draw_crops(data: TrainingData, config: TrainConfig, rng: np.random.Generator) -> list[Crop]:
     """``batch_size`` crops; redrawn (up to 20 times) until the batch holds a positive."""
-    m = config.model
     for _ in range(20):
         crops = [
             data.crop(
                 rng,
                 crop_points=config.crop_points,
-                num_levels=len(m.widths),
-                sub_ratio=m.sub_ratio,
-                k=m.k_neighbours,
+                model=config.model,
                 rotate=config.rotate,
                 scale_range=config.scale_range,
                 centre_jitter_m=config.centre_jitter_m,
-                ground_cell_m=m.ground_cell_m,
-                ground_squash_m=m.ground_squash_m,
             )
             for _ in range(config.batch_size)
         ]

@@ -40,7 +40,7 @@ from _common import run_header, write_json_atomic
 
 from scate_model.config import TrainConfig, load_train_config
 from scate_model.data import TrainingData
-from scate_model.neighbours import build_levels, collate
+from scate_model.neighbours import collate, levels_for
 from scate_model.predictor import Predictor
 from scate_model.train import build_model, compute_losses, draw_crops, training_batch
 
@@ -61,16 +61,7 @@ def bench_inference(pred: Predictor, cloud: np.ndarray, repeats: int, threads: i
     first_s = 0.0
     for r in range(repeats + 1):
         t0 = time.perf_counter()
-        levels = build_levels(
-            cloud,
-            num_levels=len(m.widths),
-            sub_ratio=m.sub_ratio,
-            k=m.k_neighbours,
-            rng=np.random.default_rng(r),
-            workers=threads,
-            ground_cell_m=m.ground_cell_m,
-            ground_squash_m=m.ground_squash_m,
-        )
+        levels = levels_for(cloud, m, rng=np.random.default_rng(r), workers=threads)
         batch = collate([levels])
         t1 = time.perf_counter()
         with torch.no_grad():

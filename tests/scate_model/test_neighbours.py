@@ -10,7 +10,7 @@ import torch
 
 from scate_model.config import ModelConfig
 from scate_model.model import ScaTENet
-from scate_model.neighbours import build_levels, collate, ground_height, input_features
+from scate_model.neighbours import collate, ground_height, input_features, levels_for
 from tests.scate_model.conftest import TINY_MODEL
 
 
@@ -66,14 +66,7 @@ def test_the_fourth_feature_is_opt_in_and_the_network_takes_it() -> None:
         ModelConfig(ground_cell_m=-0.5)
     model = dataclasses.replace(TINY_MODEL, ground_cell_m=1.0)
     assert TINY_MODEL.num_input_features == 3 and model.num_input_features == 4
-    levels = build_levels(
-        pts,
-        num_levels=len(model.widths),
-        sub_ratio=model.sub_ratio,
-        k=model.k_neighbours,
-        rng=np.random.default_rng(0),
-        ground_cell_m=model.ground_cell_m,
-    )
+    levels = levels_for(pts, model, rng=np.random.default_rng(0))
     assert levels.features.shape == (len(pts), 4)
     net = ScaTENet(model, num_wheels=4, method="scate").eval()
     with torch.no_grad():

@@ -25,14 +25,11 @@ from tests.scate_model.conftest import (
 
 def _crops(data: TrainingData, config: TrainConfig, n: int, seed: int = 0):
     rng = np.random.default_rng(seed)
-    m = config.model
     return [
         data.crop(
             rng,
             crop_points=config.crop_points,
-            num_levels=len(m.widths),
-            sub_ratio=m.sub_ratio,
-            k=m.k_neighbours,
+            model=config.model,
             rotate=True,
             scale_range=(0.9, 1.1),
         )
