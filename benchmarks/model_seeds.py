@@ -3,9 +3,12 @@
 Reads ``scate-eval`` output folders (their ``results.json``) and prints one Markdown row per
 evaluated checkpoint: vehicle, method, seed, steps, final objective (what ``scate-train
 --restarts`` minimises, :func:`scate_model.train.final_objective`; ScaTE only), AUROC, mean TPR
-and its two rates. With ``--json FILE`` the rows are also written as JSON.
+and its two rates. With ``--json FILE`` the rows are also written as JSON. ``--summary`` adds
+a table of every (vehicle, method) over its seeds: the mean, smallest and largest AUROC and
+mean TPR, and, per vehicle, whether the means are in the paper's order (ScaTE > nnPU > both
+SVDDs). A checkpoint evaluated twice (the same file in two folders) counts once.
 
-    python benchmarks/model_seeds.py EVAL_DIR [EVAL_DIR ...] [--json FILE]
+    python benchmarks/model_seeds.py EVAL_DIR [EVAL_DIR ...] [--json FILE] [--summary]
 
 The seed and steps come from the checkpoint's config. The objective comes from the
 ``losses.csv`` next to the checkpoint (a seed run's ``<work>/seed<S>/model.pt``), or from the
@@ -61,12 +64,47 @@ def rows(eval_dirs: list[Path]) -> list[dict]:
     return out
 
 
+def summary(table: list[dict]) -> list[dict]:
+    """Per (vehicle, method): seeds, mean / min / max AUROC and mean TPR (see the docstring)."""
+    groups: dict[tuple[str, str], dict[int, dict]] = {}
+    for r in table:
+        groups.setdefault((r["vehicle"], r["method"]), {})[r["seed"]] = r
+    out = []
+    for (vehicle, method), by_seed in sorted(groups.items()):
+        au = [r["auroc"] for r in by_seed.values()]
+        tpr = [r["mean_tpr"] for r in by_seed.values()]
+        out.append(
+            {
+                "vehicle": vehicle,
+                "method": method,
+                "seeds": sorted(by_seed),
+                "auroc_mean": sum(au) / len(au),
+                "auroc_min": min(au),
+                "auroc_max": max(au),
+                "mean_tpr_mean": sum(tpr) / len(tpr),
+                "mean_tpr_min": min(tpr),
+                "mean_tpr_max": max(tpr),
+            }
+        )
+    return out
+
+
+def in_paper_order(rows_of_vehicle: list[dict], key: str) -> bool | None:
+    """Whether the seed means of ``key`` are ScaTE > nnPU > max(SVDD, soft SVDD); None when a
+    method is missing."""
+    mean = {r["method"]: r[key] for r in rows_of_vehicle}
+    if not {"scate", "nnpu", "svdd", "soft_svdd"} <= mean.keys():
+        return None
+    return mean["scate"] > mean["nnpu"] > max(mean["svdd"], mean["soft_svdd"])
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("eval_dirs", nargs="+", type=Path, help="scate-eval --out folders")
     p.add_argument("--json", type=Path)
+    p.add_argument("--summary", action="store_true", help="also the per-method seed summary")
     args = p.parse_args(sys.argv[1:] if argv is None else argv)
-    table = rows(args.eval_dirs)
+    table = list({r["checkpoint"]: r for r in rows(args.eval_dirs)}.values())
     print("| vehicle | method | seed | steps | objective | AUROC | mean TPR | trav. | non-trav. |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for r in table:
@@ -79,8 +117,28 @@ def main(argv: list[str] | None = None) -> int:
             f"{r['auroc']:.4f} | {r['mean_tpr']:.4f} | {r['tpr_traversable']:.3f} | "
             f"{r['tpr_non_traversable']:.3f} |"
         )
+    summed = summary(table) if args.summary else []
+    if summed:
+        print()
+        print("| vehicle | method | seeds | AUROC mean (min-max) | mean TPR mean (min-max) |")
+        print("| --- | --- | --- | --- | --- |")
+        for r in summed:
+            print(
+                f"| {r['vehicle']} | {r['method']} | {', '.join(map(str, r['seeds']))} | "
+                f"{r['auroc_mean']:.4f} ({r['auroc_min']:.4f}-{r['auroc_max']:.4f}) | "
+                f"{r['mean_tpr_mean']:.4f} ({r['mean_tpr_min']:.4f}-{r['mean_tpr_max']:.4f}) |"
+            )
+        print()
+        for vehicle in sorted({r["vehicle"] for r in summed}):
+            of = [r for r in summed if r["vehicle"] == vehicle]
+            order = {k: in_paper_order(of, k) for k in ("auroc_mean", "mean_tpr_mean")}
+            print(
+                f"- {vehicle}: paper order of the means: AUROC {order['auroc_mean']}, "
+                f"mean TPR {order['mean_tpr_mean']}"
+            )
     if args.json:
-        atomic_write_bytes(args.json, (json.dumps(table, indent=2) + "\n").encode())
+        payload = {"rows": table, "summary": summed} if args.summary else table
+        atomic_write_bytes(args.json, (json.dumps(payload, indent=2) + "\n").encode())
     return 0
 
 

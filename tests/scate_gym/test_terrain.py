@@ -118,6 +118,29 @@ def test_val_scene_is_eval_with_another_layout() -> None:
     assert {o.position_m for o in a.obstacles}.isdisjoint({o.position_m for o in b.obstacles})
 
 
+def _top_above_ground_m(terrain: Terrain, o: Obstacle) -> float:
+    """Height of an obstacle's highest point above the ground at its centre [m]."""
+    ground = float(terrain.height_at(o.position_m[0], o.position_m[1]))
+    half = o.size_m[2] / 2 if o.kind == "cylinder" else o.size_m[2]
+    return o.position_m[2] + half - ground
+
+
+def test_eval_scene_obstacles_are_mostly_low() -> None:
+    """Since session 10 the eval scene is made hard on purpose: most obstacles stand at most
+    0.8 m above the ground (rocks, stumps, low bushes), as tall as its small domes, so that the
+    height above the ground alone does not separate them."""
+    terrain = _shipped("eval")
+    tops = np.array([_top_above_ground_m(terrain, o) for o in terrain.obstacles])
+    trees = np.array([o.semantic_class == SemanticClass.TREE for o in terrain.obstacles])
+    low = tops <= 0.8
+    assert low.sum() > trees.sum() > 0  # a tree is two primitives, trunk and crown
+    # still clear obstacles, not ripples (a rock rests on the lowest ground under its
+    # footprint, so one on a dome's flank can be nearly buried: a few)
+    assert (tops[low] > 0.15).mean() > 0.95
+    bumps = load_scene("eval").bump_groups
+    assert any(g.height_m[0] <= 0.2 and g.height_m[1] >= 0.6 for g in bumps)
+
+
 @pytest.mark.parametrize("name", SHIPPED)
 def test_shipped_scene_is_valid(name: str) -> None:
     spec = load_scene(name)
