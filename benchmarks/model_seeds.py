@@ -1,7 +1,8 @@
 """Seed table: Table I figures of every training seed next to its label-free restart objective.
 
 Reads ``scate-eval`` output folders (their ``results.json``) and prints one Markdown row per
-evaluated checkpoint: vehicle, method, seed, steps, final objective (what ``scate-train
+evaluated checkpoint: vehicle, method, seed, training data (the first 8 hex digits of the
+manifest hash the checkpoint stores), steps, final objective (what ``scate-train
 --restarts`` minimises, :func:`scate_model.train.final_objective`; ScaTE only), AUROC, mean TPR
 and its two rates. With ``--json FILE`` the rows are also written as JSON. ``--summary`` adds
 a table of every (vehicle, method) over its seeds: the mean, smallest and largest AUROC and
@@ -11,7 +12,8 @@ SVDDs). A checkpoint evaluated twice (the same file in two folders) counts once.
     python benchmarks/model_seeds.py EVAL_DIR [EVAL_DIR ...] [--json FILE] [--summary]
 
 The seed and steps come from the checkpoint's config. The objective comes from the
-``losses.csv`` next to the checkpoint (a seed run's ``<work>/seed<S>/model.pt``), or from the
+``losses.csv`` of the checkpoint's run (next to a seed run's ``<work>/seed<S>/model.pt``, or
+in ``<work>/`` for ``--out <work>.pt --work <work>``), or from the
 ``restarts`` record in the checkpoint's metadata (a checkpoint written by ``--restarts``); a
 checkpoint with neither gets none.
 """
@@ -36,11 +38,16 @@ def rows(eval_dirs: list[Path]) -> list[dict]:
         for r in payload["results"]:
             ckpt = Path(r["checkpoint"])
             checkpoint = load_checkpoint(ckpt)
-            losses = ckpt.parent / "losses.csv"
+            # a seed run's work folder: <work>/model.pt, or <work>.pt written with --out
+            found = [
+                f
+                for f in (ckpt.parent / "losses.csv", ckpt.with_suffix("") / "losses.csv")
+                if f.exists()
+            ]
             objective = None
             restarts = checkpoint.meta.get("restarts")
-            if checkpoint.method == "scate" and losses.exists():
-                objective = final_objective(losses)
+            if checkpoint.method == "scate" and found:
+                objective = final_objective(found[0])
             elif restarts is not None:
                 objective = restarts["objective"].get(str(checkpoint.config.seed))
             out.append(
@@ -48,6 +55,7 @@ def rows(eval_dirs: list[Path]) -> list[dict]:
                     "vehicle": r["vehicle"],
                     "method": r["method"],
                     "seed": checkpoint.config.seed,
+                    "data_sha256": checkpoint.meta["dataset"]["manifest_sha256"],
                     "steps": checkpoint.config.steps,
                     "class_prior": (
                         checkpoint.config.class_prior if checkpoint.method == "nnpu" else None
@@ -65,19 +73,20 @@ def rows(eval_dirs: list[Path]) -> list[dict]:
 
 
 def summary(table: list[dict]) -> list[dict]:
-    """Per (vehicle, method): seeds, mean / min / max AUROC and mean TPR (see the docstring)."""
-    groups: dict[tuple[str, str], dict[int, dict]] = {}
+    """Per (vehicle, method): the seeds of its runs, mean / min / max AUROC and mean TPR (see the
+    docstring); two runs of one seed on different data are two runs."""
+    groups: dict[tuple[str, str], list[dict]] = {}
     for r in table:
-        groups.setdefault((r["vehicle"], r["method"]), {})[r["seed"]] = r
+        groups.setdefault((r["vehicle"], r["method"]), []).append(r)
     out = []
-    for (vehicle, method), by_seed in sorted(groups.items()):
-        au = [r["auroc"] for r in by_seed.values()]
-        tpr = [r["mean_tpr"] for r in by_seed.values()]
+    for (vehicle, method), runs in sorted(groups.items()):
+        au = [r["auroc"] for r in runs]
+        tpr = [r["mean_tpr"] for r in runs]
         out.append(
             {
                 "vehicle": vehicle,
                 "method": method,
-                "seeds": sorted(by_seed),
+                "seeds": sorted(r["seed"] for r in runs),
                 "auroc_mean": sum(au) / len(au),
                 "auroc_min": min(au),
                 "auroc_max": max(au),
@@ -105,15 +114,19 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--summary", action="store_true", help="also the per-method seed summary")
     args = p.parse_args(sys.argv[1:] if argv is None else argv)
     table = list({r["checkpoint"]: r for r in rows(args.eval_dirs)}.values())
-    print("| vehicle | method | seed | steps | objective | AUROC | mean TPR | trav. | non-trav. |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    print(
+        "| vehicle | method | seed | data | steps | objective | AUROC | mean TPR | trav. | "
+        "non-trav. |"
+    )
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for r in table:
         obj = "" if r["objective"] is None else f"{r['objective']:.4f}"
         method = r["method"]
         if r["class_prior"] not in (None, 0.5):
             method += f" (prior {r['class_prior']})"
         print(
-            f"| {r['vehicle']} | {method} | {r['seed']} | {r['steps']} | {obj} | "
+            f"| {r['vehicle']} | {method} | {r['seed']} | {r['data_sha256'][:8]} | "
+            f"{r['steps']} | {obj} | "
             f"{r['auroc']:.4f} | {r['mean_tpr']:.4f} | {r['tpr_traversable']:.3f} | "
             f"{r['tpr_non_traversable']:.3f} |"
         )
