@@ -162,16 +162,27 @@ class TrainingData:
         the classification learns from. ``model`` gives the RandLA-Net levels and input features
         (:func:`scate_model.neighbours.levels_for`).
 
+        The tile is drawn among those with at least ``crop_points`` points (a small tile at
+        the map's edge is skipped; the weights of the others are as before, so a dataset
+        without small tiles draws the same crops).
+
         Raises:
-            DataError: the chosen tile has fewer than ``crop_points`` points.
+            DataError: no tile has ``crop_points`` points.
         """
-        index = int(rng.choice(len(self.tiles), p=self._tile_weights))
+        weights = self._tile_weights
+        small = np.array([len(t.points) < crop_points for t in self.tiles])
+        if (weights[small] > 0).any():
+            weights = np.where(small, 0.0, weights)
+            if not weights.sum() > 0:
+                largest = max(range(len(self.tiles)), key=lambda i: len(self.tiles[i].points))
+                raise DataError(
+                    f"no tile with a driven path has crop_points={crop_points} points: the "
+                    f"largest, {self.dataset.tiles[largest]['file']}, has "
+                    f"{len(self.tiles[largest].points)}"
+                )
+            weights = weights / weights.sum()
+        index = int(rng.choice(len(self.tiles), p=weights))
         tile = self.tiles[index]
-        if len(tile.points) < crop_points:
-            raise DataError(
-                f"tile {self.dataset.tiles[index]['file']} has {len(tile.points)} points, fewer "
-                f"than crop_points={crop_points}"
-            )
         if tile.tree is None:
             tile.tree = cKDTree(tile.points[:, :2])
         centre_xy = tile.track_xy[rng.integers(len(tile.track_xy))].astype(np.float64)

@@ -199,7 +199,7 @@ def test_bad_datasets_are_named(tmp_path: Path) -> None:
     small = {k: (v[:300] if k != "track_xy" else v) for k, v in cloud.items()}
     write_synthetic_dataset(tmp_path / "small", small)
     data = TrainingData(tmp_path / "small")
-    with pytest.raises(DataError, match="fewer than crop_points=1024"):
+    with pytest.raises(DataError, match="no tile with a driven path has crop_points=1024"):
         _crops(data, tiny_config(), 1)
 
 
