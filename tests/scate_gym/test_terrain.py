@@ -141,6 +141,19 @@ def test_eval_scene_obstacles_are_mostly_low() -> None:
     assert any(g.height_m[0] <= 0.2 and g.height_m[1] >= 0.6 for g in bumps)
 
 
+def test_train_scene_has_low_obstacles() -> None:
+    """Since session 11 the train scene holds low obstacles too (rocks, stumps, low bushes at
+    most 0.8 m above the ground), so that the unlabeled data the vehicle collects shows what the
+    eval scene asks about; the session-10 layout had 31 of them among 290 primitives."""
+    terrain = _shipped("train")
+    tops = np.array([_top_above_ground_m(terrain, o) for o in terrain.obstacles])
+    low = tops <= 0.8
+    assert low.sum() >= 150
+    assert (tops[low] > 0.15).mean() > 0.95
+    classes = {o.semantic_class for o, is_low in zip(terrain.obstacles, low, strict=True) if is_low}
+    assert {SemanticClass.ROCK, SemanticClass.PILLAR, SemanticClass.BUSH} <= classes
+
+
 @pytest.mark.parametrize("name", SHIPPED)
 def test_shipped_scene_is_valid(name: str) -> None:
     spec = load_scene(name)
