@@ -117,6 +117,7 @@ class TrainingData:
                 "collect with longer or more runs"
             )
         self._tile_weights = weights / weights.sum()
+        self._weights_by_size: dict[int, np.ndarray] = {}
 
     def _check(self, tile: _Tile, name: str) -> None:
         if not np.isfinite(tile.points).all():
@@ -145,6 +146,29 @@ class TrainingData:
     def num_positive(self) -> int:
         return sum(int(t.positive.sum()) for t in self.tiles)
 
+    def _crop_weights(self, crop_points: int) -> np.ndarray:
+        """(T,) probability of drawing each tile for a crop of ``crop_points`` points: its
+        share of the driven path, over the tiles with at least that many points (computed once
+        per crop size). Where no small tile has a driven path, exactly ``_tile_weights``."""
+        cached = self._weights_by_size.get(crop_points)
+        if cached is not None:
+            return cached
+        weights = self._tile_weights
+        small = np.array([len(t.points) < crop_points for t in self.tiles])
+        if (weights[small] > 0).any():
+            weights = np.where(small, 0.0, weights)
+            if not weights.sum() > 0:
+                driven = [i for i in range(len(self.tiles)) if self._tile_weights[i] > 0]
+                largest = max(driven, key=lambda i: len(self.tiles[i].points))
+                raise DataError(
+                    f"no tile with a driven path has crop_points={crop_points} points: the "
+                    f"largest of those, {self.dataset.tiles[largest]['file']}, has "
+                    f"{len(self.tiles[largest].points)}"
+                )
+            weights = weights / weights.sum()
+        self._weights_by_size[crop_points] = weights
+        return weights
+
     def crop(
         self,
         rng: np.random.Generator,
@@ -169,18 +193,7 @@ class TrainingData:
         Raises:
             DataError: no tile has ``crop_points`` points.
         """
-        weights = self._tile_weights
-        small = np.array([len(t.points) < crop_points for t in self.tiles])
-        if (weights[small] > 0).any():
-            weights = np.where(small, 0.0, weights)
-            if not weights.sum() > 0:
-                largest = max(range(len(self.tiles)), key=lambda i: len(self.tiles[i].points))
-                raise DataError(
-                    f"no tile with a driven path has crop_points={crop_points} points: the "
-                    f"largest, {self.dataset.tiles[largest]['file']}, has "
-                    f"{len(self.tiles[largest].points)}"
-                )
-            weights = weights / weights.sum()
+        weights = self._crop_weights(crop_points)
         index = int(rng.choice(len(self.tiles), p=weights))
         tile = self.tiles[index]
         if tile.tree is None:

@@ -75,15 +75,19 @@ _LABELS = ("force_mean_n", "force_peak_n", "imu_peak_z_mps2", "speed_mps", "head
 
 def write_synthetic_dataset(folder: Path, cloud: dict[str, np.ndarray], vehicle: str = "suv"):
     """Write ``cloud`` as a one-tile dataset in the scate-collect layout."""
+    return write_synthetic_tiles(folder, [cloud], vehicle)
+
+
+def write_synthetic_tiles(folder: Path, clouds: list[dict[str, np.ndarray]], vehicle: str = "suv"):
+    """Write ``clouds`` as the tiles ``tile_+00i_+000`` of one dataset, in that order."""
     spec = load_vehicle(vehicle)
-    arrays = {k: v for k, v in cloud.items() if k != "semantic"}
-    file, sha, sem_file, sem_sha = write_tile(folder, "tile_+000_+000", arrays, cloud["semantic"])
-    manifest = {
-        "schema_version": SCHEMA_VERSION,
-        "package_version": "test",
-        "config": {"vehicle": vehicle, "scene": "synthetic", "run": {"voxel_m": 0.1}},
-        "vehicle": json.loads(json.dumps(dataclasses.asdict(spec))),
-        "tiles": [
+    tiles = []
+    for i, cloud in enumerate(clouds):
+        arrays = {k: v for k, v in cloud.items() if k != "semantic"}
+        file, sha, sem_file, sem_sha = write_tile(
+            folder, f"tile_+{i:03d}_+000", arrays, cloud["semantic"]
+        )
+        tiles.append(
             {
                 "file": file,
                 "sha256": sha,
@@ -94,7 +98,13 @@ def write_synthetic_dataset(folder: Path, cloud: dict[str, np.ndarray], vehicle:
                 "points": len(cloud["points"]),
                 "positives": int(cloud["positive"].sum()),
             }
-        ],
+        )
+    manifest = {
+        "schema_version": SCHEMA_VERSION,
+        "package_version": "test",
+        "config": {"vehicle": vehicle, "scene": "synthetic", "run": {"voxel_m": 0.1}},
+        "vehicle": json.loads(json.dumps(dataclasses.asdict(spec))),
+        "tiles": tiles,
     }
     write_manifest(folder, manifest)
     return folder

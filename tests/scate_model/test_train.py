@@ -20,6 +20,7 @@ from tests.scate_model.conftest import (
     synthetic_cloud,
     tiny_config,
     write_synthetic_dataset,
+    write_synthetic_tiles,
 )
 
 
@@ -201,6 +202,33 @@ def test_bad_datasets_are_named(tmp_path: Path) -> None:
     data = TrainingData(tmp_path / "small")
     with pytest.raises(DataError, match="no tile with a driven path has crop_points=1024"):
         _crops(data, tiny_config(), 1)
+
+
+def test_crops_skip_a_small_tile_beside_a_big_one(tmp_path: Path) -> None:
+    """A tile with a driven path but fewer points than a crop is never drawn: beside a big
+    tile, the crops are those of the big tile alone; and when no driven tile is big enough,
+    the error names the largest driven tile, not a larger one without a path."""
+    cloud = synthetic_cloud()
+    near = (np.abs(cloud["points"][:, 0]) < 1.5) & (np.abs(cloud["points"][:, 1]) < 1.5)
+    small = {k: (v if k == "track_xy" else v[near]) for k, v in cloud.items()}
+    small["track_xy"] = cloud["track_xy"][np.abs(cloud["track_xy"][:, 0]) < 1.4]
+    assert 300 < len(small["points"]) < 1024 and small["positive"].any()
+    config = tiny_config()
+    alone = TrainingData(write_synthetic_tiles(tmp_path / "alone", [cloud]))
+    both = TrainingData(write_synthetic_tiles(tmp_path / "both", [cloud, small]))
+    assert both.num_points == alone.num_points + len(small["points"])
+    for a, b in zip(_crops(alone, config, 4), _crops(both, config, 4), strict=True):
+        assert b.tile == 0
+        assert np.array_equal(a.index, b.index)
+        assert np.array_equal(a.levels.xyz[0], b.levels.xyz[0])
+    # a bigger tile without a driven path does not count as a candidate, nor in the message
+    undriven = dict(cloud, track_xy=np.zeros((0, 2), np.float32))
+    undriven["positive"] = np.zeros_like(cloud["positive"])
+    for key in ("force_mean_n", "force_peak_n", "imu_peak_z_mps2", "speed_mps", "heading_rad"):
+        undriven[key] = np.full_like(cloud[key], np.nan)
+    data = TrainingData(write_synthetic_tiles(tmp_path / "undriven", [undriven, small]))
+    with pytest.raises(DataError, match=f"tile_\\+001_\\+000.npz, has {len(small['points'])}"):
+        _crops(data, config, 1)
 
 
 def test_config_rejects_typos_and_too_small_crops(tmp_path: Path) -> None:
