@@ -148,7 +148,7 @@ def test_train_scene_has_low_obstacles() -> None:
     terrain = _shipped("train")
     tops = np.array([_top_above_ground_m(terrain, o) for o in terrain.obstacles])
     low = tops <= 0.8
-    assert low.sum() >= 150
+    assert low.sum() >= 300
     assert (tops[low] > 0.15).mean() > 0.95
     classes = {o.semantic_class for o, is_low in zip(terrain.obstacles, low, strict=True) if is_low}
     assert {SemanticClass.ROCK, SemanticClass.PILLAR, SemanticClass.BUSH} <= classes
