@@ -7,7 +7,8 @@ manifest hash the checkpoint stores), steps, final objective (what ``scate-train
 and its two rates. With ``--json FILE`` the rows are also written as JSON. ``--summary`` adds
 a table of every (vehicle, method) over its seeds: the mean, smallest and largest AUROC and
 mean TPR, and, per vehicle, whether the means are in the paper's order (ScaTE > nnPU > both
-SVDDs). A checkpoint evaluated twice (the same file in two folders) counts once.
+SVDDs). A checkpoint evaluated twice counts once: the same weights (a seed run's
+``model.pt`` and the ``--restarts`` checkpoint that kept it, or one file in two folders).
 
     python benchmarks/model_seeds.py EVAL_DIR [EVAL_DIR ...] [--json FILE] [--summary]
 
@@ -21,6 +22,7 @@ checkpoint with neither gets none.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import sys
 from pathlib import Path
@@ -28,6 +30,16 @@ from pathlib import Path
 from scate_gym.collect.dataset import atomic_write_bytes
 from scate_model.checkpoint import load_checkpoint
 from scate_model.train import final_objective
+
+
+def weights_hash(state: dict) -> str:
+    """sha256 over a ``state_dict``'s tensors (names, shapes and bytes, in key order)."""
+    h = hashlib.sha256()
+    for name in sorted(state):
+        t = state[name].detach().cpu().contiguous()
+        h.update(f"{name}:{tuple(t.shape)}:{t.dtype}".encode())
+        h.update(t.numpy().tobytes())
+    return h.hexdigest()
 
 
 def rows(eval_dirs: list[Path]) -> list[dict]:
@@ -65,6 +77,7 @@ def rows(eval_dirs: list[Path]) -> list[dict]:
                     "mean_tpr": r["mean_tpr"],
                     "tpr_traversable": r["tpr_traversable"],
                     "tpr_non_traversable": r["tpr_non_traversable"],
+                    "weights_sha256": weights_hash(checkpoint.model),
                     "checkpoint": str(ckpt),
                     "eval": str(folder),
                 }
@@ -113,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", type=Path)
     p.add_argument("--summary", action="store_true", help="also the per-method seed summary")
     args = p.parse_args(sys.argv[1:] if argv is None else argv)
-    table = list({r["checkpoint"]: r for r in rows(args.eval_dirs)}.values())
+    table = list({r["weights_sha256"]: r for r in rows(args.eval_dirs)}.values())
     print(
         "| vehicle | method | seed | data | steps | objective | AUROC | mean TPR | trav. | "
         "non-trav. |"
