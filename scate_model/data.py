@@ -191,7 +191,7 @@ class TrainingData:
         without small tiles draws the same crops).
 
         Raises:
-            DataError: no tile has ``crop_points`` points.
+            DataError: no tile with a driven path has ``crop_points`` points.
         """
         weights = self._crop_weights(crop_points)
         index = int(rng.choice(len(self.tiles), p=weights))
