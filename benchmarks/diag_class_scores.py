@@ -19,6 +19,7 @@ import numpy as np
 import torch
 
 from scate_gym.semantics import SemanticClass
+from scate_gym.terrain import Terrain, generate, load_scene
 from scate_model.data import TrainingData
 from scate_model.evaluate import NEGATIVE_CLASSES, POSITIVE_CLASSES, evaluate
 from scate_model.predictor import Predictor
@@ -68,17 +69,26 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def scene_terrain(scene: str) -> Terrain:
+    """The terrain of a fixed-layout scene (a shipped name or a scene TOML), as the env builds
+    it: generated from its ``layout_seed`` (0 for a procedural scene)."""
+    spec = load_scene(scene)
+    return generate(spec, spec.layout_seed if spec.layout_seed is not None else 0)
+
+
+def height_above_ground(terrain: Terrain, xyz: np.ndarray) -> np.ndarray:
+    """(N,) height [m] of (N, 3) points [m] in the scene's frame above ``terrain``'s ground."""
+    return xyz[:, 2] - terrain.height_at(xyz[:, 0].astype(float), xyz[:, 1].astype(float))
+
+
 def obstacle_rates_by_height(
     xyz: np.ndarray, score: np.ndarray, semantic: np.ndarray, scene: str
 ) -> None:
     """Print, per obstacle class and bin of height above the true ground [m] of ``scene``
     (points (N, 3) in the scene's frame, up to the dataset's SLAM drift), the point count and
-    the share scored >= 0.5."""
-    from scate_gym.terrain import generate, load_scene
-
-    spec = load_scene(scene)
-    terrain = generate(spec, spec.layout_seed if spec.layout_seed is not None else 0)
-    height = xyz[:, 2] - terrain.height_at(xyz[:, 0], xyz[:, 1])
+    the share scored >= 0.5; then how many obstacle points score >= 0.5 and the share of those
+    less than 0.3 m above the ground."""
+    height = height_above_ground(scene_terrain(scene), xyz)
     edges = [-np.inf, 0.1, 0.3, 0.6, 1.0, 2.0, 4.0, np.inf]
     names = ["< 0.1", "0.1-0.3", "0.3-0.6", "0.6-1", "1-2", "2-4", ">= 4"]
     print("\nobstacle points scored traversable, by height above the ground [m] (count, share):\n")
@@ -91,6 +101,12 @@ def obstacle_rates_by_height(
             b = sel & (height >= lo) & (height < hi)
             cells.append(f"{int(b.sum())}, {(score[b] >= 0.5).mean():.2f}" if b.any() else "")
         print(f"| {SemanticClass(c).name} | " + " | ".join(cells) + " |")
+    missed = np.isin(semantic, [int(c) for c in NEGATIVE_CLASSES]) & (score >= 0.5)
+    if missed.any():
+        print(
+            f"\n{int(missed.sum())} obstacle points scored traversable, "
+            f"{(height[missed] < 0.3).mean():.3f} of them less than 0.3 m above the ground"
+        )
 
 
 if __name__ == "__main__":

@@ -13,13 +13,16 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 import numpy as np
 
 from scate_gym.collect.dataset import PUDataset
 from scate_gym.semantics import SemanticClass
-from scate_gym.terrain import generate, load_scene
 from scate_model.evaluate import NEGATIVE_CLASSES
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from diag_class_scores import height_above_ground, scene_terrain
 
 LOW_M = 0.3
 """Height above the true ground [m] below which an obstacle point counts as low."""
@@ -30,8 +33,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("data")
     p.add_argument("scene")
     args = p.parse_args(sys.argv[1:] if argv is None else argv)
-    spec = load_scene(args.scene)
-    terrain = generate(spec, spec.layout_seed if spec.layout_seed is not None else 0)
+    terrain = scene_terrain(args.scene)
     dataset = PUDataset(args.data)
     xyz, semantic = [], []
     for i in range(len(dataset.tiles)):
@@ -40,10 +42,10 @@ def main(argv: list[str] | None = None) -> int:
         xyz.append(arrays["points"][core])
         semantic.append(dataset.load_semantic(i)[core])
     xyz, semantic = np.concatenate(xyz), np.concatenate(semantic)
-    height = xyz[:, 2] - terrain.height_at(xyz[:, 0].astype(float), xyz[:, 1].astype(float))
+    height = height_above_ground(terrain, xyz)
     obstacle = np.isin(semantic, [int(c) for c in NEGATIVE_CLASSES])
     low = obstacle & (height < LOW_M)
-    print(f"{args.data} on {spec.name}: {len(xyz)} core points, {obstacle.mean():.3f} obstacles")
+    print(f"{args.data} on {terrain.name}: {len(xyz)} core points, {obstacle.mean():.3f} obstacles")
     print(f"\n| class | points | share of obstacle points | below {LOW_M} m |")
     print("| --- | --- | --- | --- |")
     for c in NEGATIVE_CLASSES:

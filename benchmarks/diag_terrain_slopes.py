@@ -14,15 +14,18 @@ from __future__ import annotations
 import argparse
 import itertools
 import sys
+from pathlib import Path
 
 import numpy as np
 import torch
 
 from scate_gym.semantics import SemanticClass
-from scate_gym.terrain import generate, load_scene
 from scate_model.data import TrainingData
 from scate_model.evaluate import POSITIVE_CLASSES, evaluate
 from scate_model.predictor import Predictor
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from diag_class_scores import scene_terrain
 
 EDGES_DEG = (0, 5, 10, 15, 20, 25, 30, 40, 90)
 
@@ -44,8 +47,7 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(args.threads)
     pred = Predictor.from_checkpoint(args.ckpt)
     result, cloud = evaluate(pred, TrainingData(args.data))
-    spec = load_scene(args.scene)
-    terrain = generate(spec, spec.layout_seed if spec.layout_seed is not None else 0)
+    terrain = scene_terrain(args.scene)
     xy = cloud.xyz[:, :2].astype(np.float64)
     slope = ground_slope_deg(terrain, xy[:, 0], xy[:, 1])
     bins = list(itertools.pairwise(EDGES_DEG))

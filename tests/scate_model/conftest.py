@@ -48,7 +48,7 @@ def synthetic_cloud(seed: int = 0, size_m: float = 16.0) -> dict[str, np.ndarray
     semantic = np.concatenate([sem, np.full(len(trees), int(SemanticClass.TREE), np.int8)])
     n, w = len(points), 4
     on_track = (np.abs(points[:, 1]) < 0.6) & (semantic == int(SemanticClass.GROUND))
-    labels = {k: np.full((n, w), np.nan, np.float32) for k in _LABELS}
+    labels = {k: np.full((n, w), np.nan, np.float32) for k in LABEL_KEYS}
     for wheel in range(w):
         side = np.abs(points[:, 1] - (0.3 if wheel % 2 == 0 else -0.3)) < 0.3
         m = on_track & side
@@ -70,7 +70,7 @@ def synthetic_cloud(seed: int = 0, size_m: float = 16.0) -> dict[str, np.ndarray
     }
 
 
-_LABELS = ("force_mean_n", "force_peak_n", "imu_peak_z_mps2", "speed_mps", "heading_rad")
+LABEL_KEYS = ("force_mean_n", "force_peak_n", "imu_peak_z_mps2", "speed_mps", "heading_rad")
 
 
 def write_synthetic_dataset(folder: Path, cloud: dict[str, np.ndarray], vehicle: str = "suv"):

@@ -16,6 +16,7 @@ from scate_model.data import DataError, TrainingData
 from scate_model.predictor import PredictionError, Predictor
 from scate_model.train import build_model, compute_losses, make_batch, train
 from tests.scate_model.conftest import (
+    LABEL_KEYS,
     TINY_MODEL,
     synthetic_cloud,
     tiny_config,
@@ -217,14 +218,15 @@ def test_crops_skip_a_small_tile_beside_a_big_one(tmp_path: Path) -> None:
     alone = TrainingData(write_synthetic_tiles(tmp_path / "alone", [cloud]))
     both = TrainingData(write_synthetic_tiles(tmp_path / "both", [cloud, small]))
     assert both.num_points == alone.num_points + len(small["points"])
-    for a, b in zip(_crops(alone, config, 4), _crops(both, config, 4), strict=True):
+    # 16 crops: the small tile holds 1/6 of the path, so without the skip seed 0 draws it
+    for a, b in zip(_crops(alone, config, 16), _crops(both, config, 16), strict=True):
         assert b.tile == 0
         assert np.array_equal(a.index, b.index)
         assert np.array_equal(a.levels.xyz[0], b.levels.xyz[0])
     # a bigger tile without a driven path does not count as a candidate, nor in the message
     undriven = dict(cloud, track_xy=np.zeros((0, 2), np.float32))
     undriven["positive"] = np.zeros_like(cloud["positive"])
-    for key in ("force_mean_n", "force_peak_n", "imu_peak_z_mps2", "speed_mps", "heading_rad"):
+    for key in LABEL_KEYS:
         undriven[key] = np.full_like(cloud[key], np.nan)
     data = TrainingData(write_synthetic_tiles(tmp_path / "undriven", [undriven, small]))
     with pytest.raises(DataError, match=f"tile_\\+001_\\+000.npz, has {len(small['points'])}"):
