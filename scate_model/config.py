@@ -147,6 +147,15 @@ class ModelConfig:
     d^2 (the sphere that holds that fraction of the vehicle's own contacts), so that 0.5 sits
     where the positives end; 0 keeps R^2 = 2 (the hemisphere around C_p). soft_svdd uses its
     own learned R either way."""
+    svdd_embedding: Literal["unit", "euclidean"] = "unit"
+    """svdd and soft_svdd: the classification embedding. ``"unit"`` (every checkpoint before
+    session 12) is ScaTE's head, two linear layers with biases and a unit-normalised output.
+    That head admits Deep SVDD's trivial solution (Ruff et al. 2018, Prop. 2): a bias, or a
+    rank-one last layer, which the normalisation makes exact, maps every point onto one spot
+    near C_p. Measured on the session-11 suv soft_svdd checkpoint (eval scene): every class
+    at d^2 = 3.7e-4 +- 1e-5 from C_p, AUROC 0.115. ``"euclidean"`` is Ruff et al.'s network:
+    both head layers without a bias, no normalisation, C_p the mean embedding of the first
+    batch's positives with components below 0.1 in size pushed out to +-0.1."""
     score: Literal["radius", "cosine", "posterior"] = "radius"
     """Normal score from the squared distance d2 of the unit embedding to the centre:
     ``"radius"`` is 2 ** (-d2 / R2), 0.5 on the sphere of radius R (R2 from
@@ -176,6 +185,10 @@ class ModelConfig:
             raise ValueError(f"centre_share must be in (0, 1), got {self.centre_share}")
         if not 0 <= self.radius_quantile < 1:
             raise ValueError(f"radius_quantile must be in [0, 1), got {self.radius_quantile}")
+        if self.svdd_embedding not in ("unit", "euclidean"):
+            raise ValueError(
+                f"svdd_embedding must be 'unit' or 'euclidean', got {self.svdd_embedding!r}"
+            )
         if self.temperature <= 0:
             raise ValueError(f"temperature must be > 0, got {self.temperature}")
         if not (self.ground_cell_m >= 0 and math.isfinite(self.ground_cell_m)):

@@ -3,7 +3,8 @@
 ``x = f_theta(p)`` (B, N, d); ``(mu, sigma) = h_psi^w(x, s)`` per wheel ``w`` with the vehicle
 state ``s`` concatenated *after* the backbone, so that a controller can evaluate the cheap head
 for many sampled states over cached features; ``Y = g_phi(x)``: a unit embedding (scate, svdd,
-soft_svdd) or a logit (nnpu). Each head is two linear layers with dropout in between.
+soft_svdd), a bias-free unnormalised one (svdd, soft_svdd with ``svdd_embedding =
+"euclidean"``) or a logit (nnpu). Each head is two linear layers with dropout in between.
 
 Dropout draws from an explicit ``torch.Generator`` (:class:`GeneratorDropout`), so training is
 reproducible without touching torch's global RNG.
@@ -38,9 +39,12 @@ class GeneratorDropout(nn.Module):
         return x * keep / (1.0 - self.p)
 
 
-def _head(c_in: int, hidden: int, c_out: int, dropout: float) -> nn.Sequential:
+def _head(c_in: int, hidden: int, c_out: int, dropout: float, bias: bool = True) -> nn.Sequential:
     return nn.Sequential(
-        nn.Linear(c_in, hidden), nn.ReLU(), GeneratorDropout(dropout), nn.Linear(hidden, c_out)
+        nn.Linear(c_in, hidden, bias=bias),
+        nn.ReLU(),
+        GeneratorDropout(dropout),
+        nn.Linear(hidden, c_out, bias=bias),
     )
 
 
@@ -53,9 +57,10 @@ def _mean_std(out: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
 class ScaTENet(nn.Module):
     """Backbone + heads for ``num_wheels`` wheels and one classification ``method``.
 
-    Buffers: ``centre`` (D,) the positive centre C_p (unit; fixed at the first batch, as Deep
-    SVDD fixes it); ``radius2`` the squared radius R^2 of the normal sphere (2, the hemisphere,
-    unless soft_svdd learns it). Parameter ``prototypes`` (K, D): ScaTE's cluster centres.
+    Buffers: ``centre`` (D,) the positive centre C_p (unit unless :attr:`euclidean`; fixed at
+    the first batch, as Deep SVDD fixes it); ``radius2`` the squared radius R^2 of the normal
+    sphere (2, the hemisphere, unless calibrated after training or learned by soft_svdd).
+    Parameter ``prototypes`` (K, D): ScaTE's cluster centres.
     """
 
     def __init__(self, config: ModelConfig, num_wheels: int, method: str) -> None:
@@ -70,7 +75,9 @@ class ScaTENet(nn.Module):
             for _ in range(num_wheels)
         )
         out = 1 if method == "nnpu" else config.embed_dim
-        self.classifier = _head(d, config.head_hidden, out, config.classifier_dropout)
+        self.classifier = _head(
+            d, config.head_hidden, out, config.classifier_dropout, bias=not self.euclidean
+        )
         if method == "scate":
             dim = config.embed_dim if config.cluster_features == "embedding" else d
             free = config.num_prototypes - (1 if self.uses_centre_prototype else 0)
@@ -82,6 +89,12 @@ class ScaTENet(nn.Module):
         self.register_buffer("centre", torch.zeros(config.embed_dim))
         self.register_buffer("radius2", torch.tensor(2.0))
         self.register_buffer("centre_set", torch.tensor(False))
+
+    @property
+    def euclidean(self) -> bool:
+        """Whether the embedding is Ruff et al.'s bias-free, unnormalised one
+        (``svdd_embedding = "euclidean"``, svdd and soft_svdd only)."""
+        return self.method in ("svdd", "soft_svdd") and self.config.svdd_embedding == "euclidean"
 
     @property
     def uses_centre_prototype(self) -> bool:
@@ -110,10 +123,13 @@ class ScaTENet(nn.Module):
         return self.backbone(levels)
 
     def embed(self, x: torch.Tensor) -> torch.Tensor:
-        """Classification output for features (..., d): unit (..., D) embedding or (...,) logit."""
+        """Classification output for features (..., d): a (..., D) embedding, unit unless
+        :attr:`euclidean`, or a (...,) logit (nnpu)."""
         y = self.classifier(x)
         if self.method == "nnpu":
             return y.squeeze(-1)
+        if self.euclidean:
+            return y
         return F.normalize(y, dim=-1)
 
     def score(self, x: torch.Tensor) -> torch.Tensor:

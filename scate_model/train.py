@@ -11,8 +11,9 @@ Loss (paper eq. 8), over the points of a batch of crops::
     nnpu       pi R_p^+ + max(0, R_u^- - pi R_p^-)                      (non-negative PU risk)
 
 The positive centre C_p is fixed at the normalised mean embedding of the first batch's positives
-(as Deep SVDD fixes it). soft_svdd's R^2 is 0 during a warm-up, then the (1 - nu) quantile of the
-positives' d^2, refreshed every 50 steps (Ruff et al.'s line search).
+(as Deep SVDD fixes it; :func:`initial_centre`). soft_svdd's R^2 is 0 during a warm-up, then the
+(1 - nu) quantile of the positives' d^2, refreshed every 50 steps and once more after the last
+step (Ruff et al.'s line search; :func:`final_radius_quantile`).
 
 Everything random comes from ``generator`` (model init, crops, augmentation, dropout, the random
 sub-sampling): the same generator state gives the same checkpoint, bitwise, on the same machine.
@@ -243,7 +244,7 @@ def compute_losses(
         warm = config.method != "soft_svdd" and step < config.svdd_warmup_steps
         if not bool(net.centre_set) and not warm:
             with torch.no_grad():
-                net.centre.copy_(F.normalize(zp.mean(dim=0), dim=0))
+                net.centre.copy_(initial_centre(zp, net.euclidean))
                 net.centre_set.fill_(True)
         d2 = squared_distance(zp, net.centre)
         if warm:
@@ -319,6 +320,30 @@ def compute_losses(
     }
 
 
+def initial_centre(zp: torch.Tensor, euclidean: bool, eps: float = 0.1) -> torch.Tensor:
+    """C_p (D,) from the positives' embeddings ``zp`` (n, D): their mean, unit-normalised on
+    the unit sphere; with ``euclidean`` the mean with every component smaller than ``eps`` in
+    size pushed out to ``+-eps`` (Ruff et al.'s rule: a centre near zero is easy to reach
+    with the weights alone)."""
+    c = zp.mean(dim=0)
+    if not euclidean:
+        return F.normalize(c, dim=0)
+    sign = torch.where(c < 0, -1.0, 1.0).to(c)
+    return torch.where(c.abs() < eps, sign * eps, c)
+
+
+def final_radius_quantile(config: TrainConfig) -> float | None:
+    """The quantile of the positives' d^2 that R^2 is set to after training, or None (R^2
+    stays): ``radius_quantile`` for scate and svdd (when > 0); 1 - nu for soft_svdd, Ruff et
+    al.'s line search for R run once more on the final network (during training R^2 is
+    refreshed only every 50 steps, from one batch, and the distances move in between)."""
+    if config.method == "soft_svdd":
+        return 1.0 - config.nu
+    if config.method in ("scate", "svdd") and config.model.radius_quantile > 0:
+        return config.model.radius_quantile
+    return None
+
+
 @torch.no_grad()
 def calibrate_radius(
     net: ScaTENet,
@@ -327,16 +352,19 @@ def calibrate_radius(
     rng: np.random.Generator,
     device: str,
     batches: int = 8,
+    quantile: float | None = None,
 ) -> float:
-    """Set R^2 to the ``radius_quantile`` of the positives' d^2 over ``batches`` fresh
-    batches, in eval mode (no dropout); returns R^2. Uses only positive labels."""
+    """Set R^2 to the ``quantile`` (default ``radius_quantile``) of the positives' d^2 over
+    ``batches`` fresh batches, in eval mode (no dropout); returns R^2. Uses only positive
+    labels."""
+    q = config.model.radius_quantile if quantile is None else quantile
     net.eval()
     d2 = []
     for _ in range(batches):
         batch = make_batch(draw_crops(data, config, rng)).to(device)
         z = net.embed(net.features(batch.levels))[batch.positive]
         d2.append(squared_distance(z, net.centre))
-    r2 = torch.quantile(torch.cat(d2), config.model.radius_quantile).clamp_min(1e-6)
+    r2 = torch.quantile(torch.cat(d2), q).clamp_min(1e-6)
     net.radius2.copy_(r2)
     net.train()
     return float(r2)
@@ -539,8 +567,9 @@ def train(
     net.set_generator(None)
     if ema is not None:
         net.load_state_dict(ema)  # the averaged weights are the model
-    if config.method in ("scate", "svdd") and config.model.radius_quantile > 0:
-        calibrate_radius(net, config, data, rng, device)
+    quantile = final_radius_quantile(config)
+    if quantile is not None:
+        calibrate_radius(net, config, data, rng, device, quantile=quantile)
     final = snapshot(config.steps, with_state=False)
     # label-free operating points for a navigator (scate_model.calibrate); weights unchanged
     final.meta.update(score_quantile_meta(final, data))

@@ -9,12 +9,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+import torch.nn.functional as F
 
 from scate_model.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from scate_model.config import METHODS, TrainConfig, load_train_config
 from scate_model.data import DataError, TrainingData
 from scate_model.predictor import PredictionError, Predictor
-from scate_model.train import build_model, compute_losses, make_batch, train
+from scate_model.train import build_model, compute_losses, initial_centre, make_batch, train
 from tests.scate_model.conftest import (
     LABEL_KEYS,
     TINY_MODEL,
@@ -374,3 +375,56 @@ def test_calibration_stores_positive_score_quantiles_and_keeps_the_weights(
     other = write_synthetic_dataset(tmp_path / "car", synthetic_cloud(), vehicle="compact_car")
     with pytest.raises(ValueError, match="of vehicle 'compact_car', the checkpoint of 'suv'"):
         add_score_quantiles(path, TrainingData(other))
+
+
+@pytest.mark.parametrize("method", ["svdd", "soft_svdd"])
+def test_euclidean_svdd_embedding_has_no_trivial_constant(
+    synthetic_dataset: Path, method: str
+) -> None:
+    """Ruff et al.'s network: no bias in the head, no normalisation, so a zero feature maps to
+    zero and no weights map every point onto C_p; the unit default stays as it was."""
+    data = TrainingData(synthetic_dataset)
+    model = dataclasses.replace(TINY_MODEL, svdd_embedding="euclidean")
+    net = build_model(tiny_config(method, model=model), data.num_wheels, seed=0)
+    assert net.euclidean
+    assert all(getattr(m, "bias", None) is None for m in net.classifier)
+    x = torch.randn(50, TINY_MODEL.feature_dim)
+    z = net.embed(x)
+    assert not torch.allclose(z.norm(dim=-1), torch.ones(50), atol=1e-3)
+    assert torch.equal(net.embed(torch.zeros(3, TINY_MODEL.feature_dim)), torch.zeros(3, 8))
+    unit = build_model(tiny_config(method), data.num_wheels, seed=0)
+    assert not unit.euclidean
+    assert torch.allclose(unit.embed(x).norm(dim=-1), torch.ones(50), atol=1e-5)
+    scate = build_model(tiny_config("scate", model=model), data.num_wheels, seed=0)
+    assert not scate.euclidean  # the option is for the SVDD baselines only
+    with pytest.raises(ValueError, match="svdd_embedding"):
+        dataclasses.replace(TINY_MODEL, svdd_embedding="sphere")
+
+
+def test_initial_centre_pushes_small_components_out() -> None:
+    zp = torch.tensor([[0.05, -0.02, 0.5, -0.3], [0.03, -0.06, 0.7, -0.5]])
+    c = initial_centre(zp, euclidean=True)
+    assert torch.allclose(c, torch.tensor([0.1, -0.1, 0.6, -0.4]))
+    u = initial_centre(zp, euclidean=False)
+    assert torch.allclose(u, F.normalize(zp.mean(dim=0), dim=0))
+
+
+@pytest.mark.parametrize("svdd_embedding", ["unit", "euclidean"])
+def test_soft_svdd_radius_leaves_nu_of_the_positives_outside(
+    synthetic_dataset: Path, svdd_embedding: str
+) -> None:
+    """After training, R is solved once more on the final network: about ``nu`` of fresh
+    positives score below 0.5. (Before, R^2 kept its value from the last refresh during
+    training, here the warm-up's 0, and every positive scored below 0.5.)"""
+    data = TrainingData(synthetic_dataset)
+    model = dataclasses.replace(TINY_MODEL, svdd_embedding=svdd_embedding)
+    config = tiny_config("soft_svdd", steps=8, nu=0.3, model=model)
+    ckpt = train(config, data, generator=torch.Generator().manual_seed(0), progress=False)
+    net = build_model(config, data.num_wheels, seed=0)
+    net.load_state_dict(ckpt.model)
+    net.eval()
+    batch = make_batch(_crops(data, config, 6, seed=5))
+    with torch.no_grad():
+        score = net.score(net.features(batch.levels))[batch.positive]
+    outside = float((score < 0.5).float().mean())
+    assert 0.15 < outside < 0.45, outside
