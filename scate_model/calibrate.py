@@ -24,6 +24,7 @@ Command line (rewrites each checkpoint in place, atomically)::
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from pathlib import Path
 from typing import Any
 
@@ -38,9 +39,12 @@ __all__ = [
     "QUANTILE_LEVELS",
     "add_score_quantiles",
     "main",
+    "otsu_radius2",
+    "otsu_threshold",
     "positive_score_quantiles",
     "sample_tiles",
     "score_quantile_meta",
+    "set_otsu_midpoint",
     "tile_scores",
 ]
 
@@ -110,6 +114,90 @@ def score_quantile_meta(
     }
 
 
+def otsu_threshold(values: np.ndarray, bins: int = 256, value_range=(0.0, 1.0)) -> float:
+    """Otsu's threshold of ``values`` (N,): the upper edge of the histogram bin (``bins`` equal
+    bins over ``value_range``) that maximises the between-group variance of the two groups
+    below and above it.
+
+    Raises:
+        ValueError: no finite value, or all of them in one bin.
+    """
+    v = np.asarray(values, dtype=np.float64)
+    v = v[np.isfinite(v)]
+    if len(v) == 0:
+        raise ValueError("otsu_threshold needs at least one finite value")
+    hist, edges = np.histogram(v, bins=bins, range=value_range)
+    w = hist / hist.sum()
+    centres = 0.5 * (edges[1:] + edges[:-1])
+    w0 = np.cumsum(w)[:-1]
+    m0 = np.cumsum(w * centres)[:-1]
+    mean = float((w * centres).sum())
+    with np.errstate(divide="ignore", invalid="ignore"):
+        between = (mean * w0 - m0) ** 2 / (w0 * (1.0 - w0))
+    between = np.where((w0 > 0) & (w0 < 1), between, -np.inf)
+    if not np.isfinite(between).any():
+        raise ValueError("otsu_threshold: all values fall in one histogram bin")
+    return float(edges[1:-1][int(np.argmax(between))])
+
+
+def otsu_radius2(
+    checkpoint: Checkpoint, data: TrainingData, *, max_tiles: int = 8, seed: int = 0
+) -> tuple[float, float]:
+    """The squared radius R^2 that puts the score 0.5 at Otsu's threshold ``t`` of the
+    checkpoint's scores over every point (labelled or not) of the :func:`sample_tiles`
+    tiles, each run whole; returns ``(R^2, t)``. With ``score = 2 ** (-d2 / R2)``, the score
+    ``t`` sits at ``d2 = -log2(t) R2``, which becomes the new R^2. No semantic label is read.
+
+    Raises:
+        ValueError: another vehicle's data, a checkpoint whose score is not the ``"radius"``
+            one, or Otsu's threshold at 0 or 1 (one group of scores only).
+    """
+    if data.vehicle_name != checkpoint.vehicle:
+        raise ValueError(
+            f"dataset {data.folder} is of vehicle {data.vehicle_name!r}, the checkpoint of "
+            f"{checkpoint.vehicle!r}: calibrate on the vehicle's own training data"
+        )
+    if checkpoint.method not in ("scate", "svdd") or checkpoint.config.model.score != "radius":
+        raise ValueError(
+            f"otsu_radius2 rescales the radius of a scate or svdd checkpoint with score "
+            f"'radius', got {checkpoint.method!r} with {checkpoint.config.model.score!r}"
+        )
+    predictor = Predictor(checkpoint)
+    chosen = sample_tiles(data, predictor.min_points, max_tiles, seed)
+    t = otsu_threshold(np.concatenate([tile_scores(predictor, data, i) for i in chosen]))
+    if not 0.0 < t < 1.0:
+        raise ValueError(f"Otsu's threshold of the training scores is {t}: one group only")
+    r2 = float(checkpoint.model["radius2"]) * -float(np.log2(t))
+    return r2, t
+
+
+def set_otsu_midpoint(
+    path: str | Path, data: TrainingData, *, max_tiles: int = 8, seed: int = 0
+) -> tuple[float, float]:
+    """Rewrite the checkpoint at ``path`` (atomically) as ``score_midpoint = "otsu"``: its
+    config says so, ``radius2`` is :func:`otsu_radius2`'s and the score quantiles are measured
+    again. Weights are untouched, so the result is the checkpoint ``scate-train`` writes with
+    that config (the midpoint is set after the last step). Returns ``(R^2, t)``.
+
+    Raises:
+        ValueError: the checkpoint is already ``"otsu"`` (its radius would be rescaled twice),
+            or :func:`otsu_radius2`'s errors.
+    """
+    ckpt = load_checkpoint(path)
+    if ckpt.config.model.score_midpoint == "otsu":
+        raise ValueError(f"{path} already has score_midpoint 'otsu'")
+    r2, t = otsu_radius2(ckpt, data, max_tiles=max_tiles, seed=seed)
+    model_config = dataclasses.replace(ckpt.config.model, score_midpoint="otsu")
+    config = ckpt.config.replace(model=model_config)
+    state = {**ckpt.model, "radius2": torch.tensor(r2, dtype=ckpt.model["radius2"].dtype)}
+    out = Checkpoint(config, ckpt.meta, state, ckpt.train_state)
+    out = Checkpoint(
+        config, {**ckpt.meta, **score_quantile_meta(out, data)}, state, ckpt.train_state
+    )
+    save_checkpoint(path, out)
+    return r2, t
+
+
 def add_score_quantiles(
     path: str | Path, data: TrainingData, *, max_tiles: int = 8, seed: int = 0
 ) -> np.ndarray:
@@ -130,10 +218,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--data", required=True, type=Path, help="the vehicle's training data")
     parser.add_argument("--tiles", type=int, default=8, help="tiles to score (default 8)")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument(
+        "--otsu-midpoint",
+        action="store_true",
+        help="also set score_midpoint = 'otsu' (rescale R^2; scate and svdd checkpoints)",
+    )
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     data = TrainingData(args.data)
     for path in args.checkpoints:
+        if args.otsu_midpoint:
+            r2, t = set_otsu_midpoint(path, data, max_tiles=args.tiles)
+            print(f"{path}: Otsu threshold {t:.4f} of the training scores -> R^2 {r2:.6g}")
+            continue
         q = add_score_quantiles(path, data, max_tiles=args.tiles)
         levels = " / ".join(f"{q[k]:.3f}" for k in (5, 20, 50))
         print(f"{path}: positives' score quantiles 5/20/50 % = {levels}")

@@ -156,6 +156,17 @@ class ModelConfig:
     at d^2 = 3.7e-4 +- 1e-5 from C_p, AUROC 0.115. ``"euclidean"`` is Ruff et al.'s network:
     both head layers without a bias, no normalisation, C_p the mean embedding of the first
     batch's positives with components below 0.1 in size pushed out to +-0.1."""
+    score_midpoint: Literal["positives", "otsu"] = "positives"
+    """scate and svdd with ``score = "radius"``: where the score is 0.5 (the traversable
+    threshold). ``"positives"`` (every checkpoint before session 12): the sphere holding
+    ``radius_quantile`` of the training positives' embeddings. ``"otsu"``: after that, R^2 is
+    rescaled so that 0.5 falls at Otsu's threshold of the scores of *every* point of whole
+    training tiles, the unlabeled ones included (:func:`scate_model.calibrate.otsu_radius2`):
+    the split that best separates the vehicle's own training cloud into two groups of scores.
+    A monotone change of the score: the ranking, hence AUROC, is the same. Chosen on the val
+    scene among five label-free rules (session 12, shipped ScaTE checkpoints): mean TPR 0.890 /
+    0.929 / 0.934 (compact car / suv / 6x6) against 0.887 / 0.928 / 0.912 with
+    ``"positives"``."""
     score: Literal["radius", "cosine", "posterior"] = "radius"
     """Normal score from the squared distance d2 of the unit embedding to the centre:
     ``"radius"`` is 2 ** (-d2 / R2), 0.5 on the sphere of radius R (R2 from
@@ -185,6 +196,15 @@ class ModelConfig:
             raise ValueError(f"centre_share must be in (0, 1), got {self.centre_share}")
         if not 0 <= self.radius_quantile < 1:
             raise ValueError(f"radius_quantile must be in [0, 1), got {self.radius_quantile}")
+        if self.score_midpoint not in ("positives", "otsu"):
+            raise ValueError(
+                f"score_midpoint must be 'positives' or 'otsu', got {self.score_midpoint!r}"
+            )
+        if self.score_midpoint == "otsu" and self.score != "radius":
+            raise ValueError(
+                f"score_midpoint 'otsu' rescales R^2, so it needs score = 'radius', got "
+                f"{self.score!r}"
+            )
         if self.svdd_embedding not in ("unit", "euclidean"):
             raise ValueError(
                 f"svdd_embedding must be 'unit' or 'euclidean', got {self.svdd_embedding!r}"
@@ -267,6 +287,11 @@ class TrainConfig:
             )
         if not 0 < self.nu <= 1:
             raise ValueError(f"nu must be in (0, 1], got {self.nu}")
+        if self.model.score_midpoint == "otsu" and self.method not in ("scate", "svdd"):
+            raise ValueError(
+                f"score_midpoint 'otsu' is for scate and svdd, not {self.method!r} (soft_svdd "
+                "learns its radius, nnpu's 0.5 is its own)"
+            )
         if not 0 < self.class_prior < 1:
             raise ValueError(f"class_prior must be in (0, 1), got {self.class_prior}")
         if not 0 <= self.svdd_warmup_steps < self.steps:

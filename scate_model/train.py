@@ -20,8 +20,8 @@ sub-sampling): the same generator state gives the same checkpoint, bitwise, on t
 With ``out_dir``, a resumable checkpoint ``last.pt`` is written every ``checkpoint_every`` steps
 with the optimiser and RNG states, ``losses.csv`` with every step's losses, and at the end
 ``model.pt`` (weights and metadata only, with the training positives' score quantiles of
-:mod:`scate_model.calibrate`) and ``losses.png``; rerunning with the same arguments
-continues from ``last.pt``.
+:mod:`scate_model.calibrate`, and R^2 rescaled there with ``score_midpoint = "otsu"``) and
+``losses.png``; rerunning with the same arguments continues from ``last.pt``.
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ import torch
 import torch.nn.functional as F
 
 from scate_gym.collect.dataset import atomic_write_bytes
-from scate_model.calibrate import score_quantile_meta
+from scate_model.calibrate import otsu_radius2, score_quantile_meta
 from scate_model.checkpoint import (
     Checkpoint,
     CheckpointError,
@@ -570,6 +570,10 @@ def train(
     quantile = final_radius_quantile(config)
     if quantile is not None:
         calibrate_radius(net, config, data, rng, device, quantile=quantile)
+    if config.model.score_midpoint == "otsu":
+        # label-free: 0.5 at Otsu's threshold of the whole training tiles' scores
+        r2, _ = otsu_radius2(snapshot(config.steps, with_state=False), data)
+        net.radius2.fill_(r2)
     final = snapshot(config.steps, with_state=False)
     # label-free operating points for a navigator (scate_model.calibrate); weights unchanged
     final.meta.update(score_quantile_meta(final, data))
