@@ -114,7 +114,9 @@ def score_quantile_meta(
     }
 
 
-def otsu_threshold(values: np.ndarray, bins: int = 256, value_range=(0.0, 1.0)) -> float:
+def otsu_threshold(
+    values: np.ndarray, bins: int = 256, value_range: tuple[float, float] = (0.0, 1.0)
+) -> float:
     """Otsu's threshold of ``values`` (N,): the upper edge of the histogram bin (``bins`` equal
     bins over ``value_range``) that maximises the between-group variance of the two groups
     below and above it.

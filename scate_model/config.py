@@ -152,10 +152,13 @@ class ModelConfig:
     session 12) is ScaTE's head, two linear layers with biases and a unit-normalised output.
     That head admits Deep SVDD's trivial solution (Ruff et al. 2018, Prop. 2): a bias, or a
     rank-one last layer, which the normalisation makes exact, maps every point onto one spot
-    near C_p. Measured on the session-11 suv soft_svdd checkpoint (eval scene): every class
-    at d^2 = 3.7e-4 +- 1e-5 from C_p, AUROC 0.115. ``"euclidean"`` is Ruff et al.'s network:
-    both head layers without a bias, no normalisation, C_p the mean embedding of the first
-    batch's positives with components below 0.1 in size pushed out to +-0.1."""
+    near C_p. Measured on the session-11 suv soft_svdd checkpoint (eval scene): the 5th-95th
+    percentiles of every class's d^2 from C_p within 3.5e-4 - 3.8e-4, AUROC 0.115.
+    ``"euclidean"`` is Ruff et al.'s network: both head layers without a bias, no
+    normalisation, C_p the mean embedding of the first batch's positives with components
+    below 0.1 in size pushed out to +-0.1. It does not stop the collapse everywhere (session
+    12, Table I): the backbone's LayerNorm still feeds the head a constant, and two of the six
+    retrained SVDD runs rank the obstacles above the terrain."""
     score_midpoint: Literal["positives", "otsu"] = "positives"
     """scate and svdd with ``score = "radius"``: where the score is 0.5 (the traversable
     threshold). ``"positives"`` (every checkpoint before session 12): the sphere holding
@@ -164,7 +167,7 @@ class ModelConfig:
     training tiles, the unlabeled ones included (:func:`scate_model.calibrate.otsu_radius2`):
     the split that best separates the vehicle's own training cloud into two groups of scores.
     A monotone change of the score: the ranking, hence AUROC, is the same. Chosen on the val
-    scene among five label-free rules (session 12, shipped ScaTE checkpoints): mean TPR 0.890 /
+    scene among seven label-free rules (session 12, shipped ScaTE checkpoints): mean TPR 0.890 /
     0.929 / 0.934 (compact car / suv / 6x6) against 0.887 / 0.928 / 0.912 with
     ``"positives"``."""
     score: Literal["radius", "cosine", "posterior"] = "radius"
