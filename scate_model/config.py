@@ -167,9 +167,9 @@ class ModelConfig:
     training tiles, the unlabeled ones included (:func:`scate_model.calibrate.otsu_radius2`):
     the split that best separates the vehicle's own training cloud into two groups of scores.
     A monotone change of the score: the ranking, hence AUROC, is the same. Chosen on the val
-    scene among seven label-free rules (session 12, shipped ScaTE checkpoints): mean TPR 0.890 /
-    0.929 / 0.934 (compact car / suv / 6x6) against 0.887 / 0.928 / 0.912 with
-    ``"positives"``."""
+    scene among seven label-free rules (session 12, on the session-11 ScaTE checkpoints;
+    ``benchmarks/diag_midpoint_rules.py``): mean TPR 0.890 / 0.929 / 0.934 (compact car /
+    suv / 6x6) against 0.887 / 0.928 / 0.912 with ``"positives"``."""
     score: Literal["radius", "cosine", "posterior"] = "radius"
     """Normal score from the squared distance d2 of the unit embedding to the centre:
     ``"radius"`` is 2 ** (-d2 / R2), 0.5 on the sphere of radius R (R2 from
