@@ -1,4 +1,5 @@
-"""Label-free operating points: Otsu's threshold and the ``score_midpoint = "otsu"`` radius."""
+"""Label-free operating points: the positives' score quantiles, Otsu's threshold and the
+``score_midpoint = "otsu"`` radius."""
 
 from __future__ import annotations
 
@@ -9,12 +10,23 @@ import numpy as np
 import pytest
 import torch
 
-from scate_model.calibrate import main, otsu_threshold, set_otsu_midpoint, tile_scores
+from scate_model.calibrate import (
+    add_score_quantiles,
+    main,
+    otsu_threshold,
+    set_otsu_midpoint,
+    tile_scores,
+)
 from scate_model.checkpoint import load_checkpoint, save_checkpoint
 from scate_model.data import TrainingData
-from scate_model.predictor import Predictor
+from scate_model.predictor import PredictionError, Predictor
 from scate_model.train import train
-from tests.scate_model.conftest import TINY_MODEL, tiny_config
+from tests.scate_model.conftest import (
+    TINY_MODEL,
+    synthetic_cloud,
+    tiny_config,
+    write_synthetic_dataset,
+)
 
 
 def test_otsu_threshold_falls_between_two_groups() -> None:
@@ -90,3 +102,38 @@ def test_otsu_midpoint_is_refused_where_it_means_nothing(
     save_checkpoint(path, nnpu)
     with pytest.raises(ValueError, match="scate or svdd checkpoint"):
         set_otsu_midpoint(path, data)
+
+
+def test_calibration_stores_positive_score_quantiles_and_keeps_the_weights(
+    synthetic_dataset: Path, tmp_path: Path
+) -> None:
+    data = TrainingData(synthetic_dataset)
+    ck = train(
+        tiny_config(steps=3), data, generator=torch.Generator().manual_seed(0), progress=False
+    )
+    q = np.asarray(ck.meta["positive_score_quantiles"])
+    assert q.shape == (101,) and (np.diff(q) >= 0).all() and 0 <= q[0] and q[-1] <= 1
+    # the quantiles are those of the positives' scores, the whole tile through the network
+    pred = Predictor(ck)
+    tile = data.tiles[0]
+    scores = pred.score(pred.features(tile.points - tile.points.mean(axis=0))).numpy()
+    assert q[20] == pytest.approx(np.quantile(scores[tile.positive], 0.2), abs=1e-6)
+    assert pred.positive_score_quantile(0.2) == pytest.approx(q[20])
+    assert pred.positive_score_quantile(0.205) == pytest.approx(0.5 * (q[20] + q[21]))
+    with pytest.raises(PredictionError, match=r"fraction must be in \[0, 1\]"):
+        pred.positive_score_quantile(1.5)
+    # an old checkpoint without them: the error gives the command; calibrating adds them
+    # and leaves config and weights bitwise as they were
+    meta = {k: v for k, v in ck.meta.items() if not k.startswith("positive_score_quantiles")}
+    path = tmp_path / "old.pt"
+    save_checkpoint(path, dataclasses.replace(ck, meta=meta))
+    with pytest.raises(PredictionError, match=r"python -m scate_model\.calibrate --data"):
+        Predictor.from_checkpoint(path).positive_score_quantile(0.2)
+    assert main(["--data", str(synthetic_dataset), str(path)]) == 0
+    again = load_checkpoint(path)
+    assert np.allclose(again.meta["positive_score_quantiles"], q)
+    assert again.config == ck.config
+    assert all(torch.equal(again.model[k], ck.model[k]) for k in ck.model)
+    other = write_synthetic_dataset(tmp_path / "car", synthetic_cloud(), vehicle="compact_car")
+    with pytest.raises(ValueError, match="of vehicle 'compact_car', the checkpoint of 'suv'"):
+        add_score_quantiles(path, TrainingData(other))

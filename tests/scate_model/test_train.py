@@ -340,43 +340,6 @@ def test_two_view_scate_sees_the_same_points_differently(synthetic_dataset: Path
     assert all(torch.isfinite(v).all() for v in ck.model.values() if v.is_floating_point())
 
 
-def test_calibration_stores_positive_score_quantiles_and_keeps_the_weights(
-    synthetic_dataset: Path, tmp_path: Path
-) -> None:
-    from scate_model.calibrate import add_score_quantiles, main
-
-    data = TrainingData(synthetic_dataset)
-    ck = train(
-        tiny_config(steps=3), data, generator=torch.Generator().manual_seed(0), progress=False
-    )
-    q = np.asarray(ck.meta["positive_score_quantiles"])
-    assert q.shape == (101,) and (np.diff(q) >= 0).all() and 0 <= q[0] and q[-1] <= 1
-    # the quantiles are those of the positives' scores, the whole tile through the network
-    pred = Predictor(ck)
-    tile = data.tiles[0]
-    scores = pred.score(pred.features(tile.points - tile.points.mean(axis=0))).numpy()
-    assert q[20] == pytest.approx(np.quantile(scores[tile.positive], 0.2), abs=1e-6)
-    assert pred.positive_score_quantile(0.2) == pytest.approx(q[20])
-    assert pred.positive_score_quantile(0.205) == pytest.approx(0.5 * (q[20] + q[21]))
-    with pytest.raises(PredictionError, match=r"fraction must be in \[0, 1\]"):
-        pred.positive_score_quantile(1.5)
-    # an old checkpoint without them: the error gives the command; calibrating adds them
-    # and leaves config and weights bitwise as they were
-    meta = {k: v for k, v in ck.meta.items() if not k.startswith("positive_score_quantiles")}
-    path = tmp_path / "old.pt"
-    save_checkpoint(path, dataclasses.replace(ck, meta=meta))
-    with pytest.raises(PredictionError, match=r"python -m scate_model\.calibrate --data"):
-        Predictor.from_checkpoint(path).positive_score_quantile(0.2)
-    assert main(["--data", str(synthetic_dataset), str(path)]) == 0
-    again = load_checkpoint(path)
-    assert np.allclose(again.meta["positive_score_quantiles"], q)
-    assert again.config == ck.config
-    assert all(torch.equal(again.model[k], ck.model[k]) for k in ck.model)
-    other = write_synthetic_dataset(tmp_path / "car", synthetic_cloud(), vehicle="compact_car")
-    with pytest.raises(ValueError, match="of vehicle 'compact_car', the checkpoint of 'suv'"):
-        add_score_quantiles(path, TrainingData(other))
-
-
 @pytest.mark.parametrize("method", ["svdd", "soft_svdd"])
 def test_euclidean_svdd_embedding_has_no_trivial_constant(
     synthetic_dataset: Path, method: str
