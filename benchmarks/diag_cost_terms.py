@@ -5,7 +5,7 @@
 e.g. ``python benchmarks/diag_cost_terms.py paper suv/scenario_1/no_classification/0 40``.
 Every 3rd control step: the action, the speed and the weighted cost terms of the plan; at the
 end, the terms of the 5 rollouts that get farthest ahead and the 3 that go farthest back, each
-with its Uncertainty split into its four summands (:func:`uncertainty_parts`). The
+with its Uncertainty split into its summands (``NavigationCost.uncertainty_parts``). The
 env and agent are built exactly as the runner builds them for that job (same seed, jitter,
 noise), so the replay is the episode of ``results.csv``.
 """
@@ -23,37 +23,6 @@ from scate_gym.bench.runner import _pin_threads, payload_for
 from scate_gym.bench.suite import load_suite
 from scate_gym.episode import load_agent
 from scate_gym.vehicle import load_vehicle
-
-
-def uncertainty_parts(cost, states: torch.Tensor) -> dict[str, torch.Tensor]:
-    """The four summands of ``NavigationCost.uncertainty`` (before ``alpha1``), each (K,)
-    summed over the horizon, for the rollouts ``states`` (K, T, state_dim): wheels on cells
-    below the threshold, wheels on unseen cells (within ``unknown_horizon_s``), body
-    footprint points below the threshold, chassis-clearance strikes."""
-    cfg = cost.config
-    thr = cost.costmap.config.traversable_threshold
-    wheels = cost.costmap.lookup(cost.dynamics.wheel_positions(states))
-    unknown = (~wheels.known).sum(-1)
-    if cfg.unknown_horizon_s is not None:
-        reached = cost.dynamics.dt_s * torch.arange(1, unknown.shape[-1] + 1)
-        unknown = torch.where(reached <= cfg.unknown_horizon_s + 1e-9, unknown, 0)
-    parts = {
-        "wheels blocked": cfg.hard_penalty * (wheels.known & (wheels.score < thr)).sum(-1),
-        "wheels unseen": cfg.unknown_penalty * unknown,
-    }
-    zero = torch.zeros_like(parts["wheels unseen"], dtype=torch.float64)
-    parts["body blocked"], parts["clearance"] = zero, zero
-    if cost.clearance is not None:
-        chassis = cost.costmap.lookup(cost.dynamics.body_points(states, cost.clearance.points_body))
-        if cfg.check_body:
-            p = len(cost.body_points)
-            known, score = chassis.known[..., :p], chassis.score[..., :p]
-            parts["body blocked"] = cfg.hard_penalty * (known & (score < thr)).sum(-1)
-        parts["clearance"] = cfg.hard_penalty * cost.clearance.strikes(wheels, chassis)
-    elif cfg.check_body:
-        body = cost.costmap.lookup(cost.dynamics.body_points(states, cost.body_points))
-        parts["body blocked"] = cfg.hard_penalty * (body.known & (body.score < thr)).sum(-1)
-    return {k: v.double().sum(-1) for k, v in parts.items()}
 
 
 def main(argv: list[str]) -> int:
@@ -85,7 +54,9 @@ def main(argv: list[str]) -> int:
     ctl, cost = agent.controller, agent.cost
     ahead = ctl.states[:, -1, 0] - ctl.states[:, 0, 0]
     order = torch.argsort(ahead, descending=True)
-    parts = uncertainty_parts(cost, ctl.states)
+    parts = {
+        k: v.double().sum(-1) for k, v in cost.uncertainty_parts(*cost.lookups(ctl.states)).items()
+    }
     for i in [int(i) for i in (*order[:5], *order[-3:])]:
         terms = {k: round(float(v[i]), 1) for k, v in cost.terms.items()}
         print(

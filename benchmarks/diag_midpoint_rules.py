@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from scate_model.calibrate import otsu_threshold, sample_tiles, tile_scores
+from scate_model.calibrate import otsu_threshold, sampled_tile_scores
 from scate_model.data import TrainingData
 from scate_model.evaluate import evaluate
 from scate_model.predictor import Predictor
@@ -45,9 +45,10 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(sys.argv[1:] if argv is None else argv)
     torch.set_num_threads(args.threads)
     pred = Predictor.from_checkpoint(args.ckpt)
-    train = TrainingData(args.train_data)
-    tiles = sample_tiles(train, pred.min_points, args.tiles, 0)
-    train_scores = np.concatenate([tile_scores(pred, train, i) for i in tiles])
+    per_tile, tiles = sampled_tile_scores(
+        pred.checkpoint, TrainingData(args.train_data), max_tiles=args.tiles
+    )
+    train_scores = np.concatenate(per_tile)
     result, cloud = evaluate(pred, TrainingData(args.data))
     lt = _logit(train_scores)
     logit_t = otsu_threshold(lt, value_range=(float(lt.min()), float(lt.max())))

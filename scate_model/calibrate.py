@@ -43,6 +43,7 @@ __all__ = [
     "otsu_threshold",
     "positive_score_quantiles",
     "sample_tiles",
+    "sampled_tile_scores",
     "score_quantile_meta",
     "set_otsu_midpoint",
     "tile_scores",
@@ -78,11 +79,11 @@ def tile_scores(predictor: Predictor, data: TrainingData, index: int) -> np.ndar
     return predictor.score(predictor.features(points - points.mean(axis=0))).cpu().numpy()
 
 
-def positive_score_quantiles(
+def sampled_tile_scores(
     checkpoint: Checkpoint, data: TrainingData, *, max_tiles: int = 8, seed: int = 0
-) -> tuple[np.ndarray, list[int]]:
-    """(101,) quantiles of the normal score over the positives of the tiles
-    :func:`sample_tiles` draws, and those tile indices.
+) -> tuple[list[np.ndarray], list[int]]:
+    """:func:`tile_scores` of each tile :func:`sample_tiles` draws from the checkpoint's own
+    training data, and those tile indices.
 
     Raises:
         ValueError: the dataset is for another vehicle than the checkpoint, ``max_tiles < 1``,
@@ -95,8 +96,21 @@ def positive_score_quantiles(
         )
     predictor = Predictor(checkpoint)
     chosen = sample_tiles(data, predictor.min_points, max_tiles, seed)
-    scores = [tile_scores(predictor, data, i)[data.tiles[i].positive] for i in chosen]
-    return np.quantile(np.concatenate(scores), QUANTILE_LEVELS), chosen
+    return [tile_scores(predictor, data, i) for i in chosen], chosen
+
+
+def positive_score_quantiles(
+    checkpoint: Checkpoint, data: TrainingData, *, max_tiles: int = 8, seed: int = 0
+) -> tuple[np.ndarray, list[int]]:
+    """(101,) quantiles of the normal score over the positives of the tiles
+    :func:`sample_tiles` draws, and those tile indices.
+
+    Raises:
+        ValueError: as :func:`sampled_tile_scores`.
+    """
+    scores, chosen = sampled_tile_scores(checkpoint, data, max_tiles=max_tiles, seed=seed)
+    pos = [s[data.tiles[i].positive] for s, i in zip(scores, chosen, strict=True)]
+    return np.quantile(np.concatenate(pos), QUANTILE_LEVELS), chosen
 
 
 def score_quantile_meta(
@@ -151,22 +165,16 @@ def otsu_radius2(
     ``t`` sits at ``d2 = -log2(t) R2``, which becomes the new R^2. No semantic label is read.
 
     Raises:
-        ValueError: another vehicle's data, a checkpoint whose score is not the ``"radius"``
-            one, or Otsu's threshold at 0 or 1 (one group of scores only).
+        ValueError: a checkpoint whose score is not the ``"radius"`` one, Otsu's threshold at
+            0 or 1 (one group of scores only), or as :func:`sampled_tile_scores`.
     """
-    if data.vehicle_name != checkpoint.vehicle:
-        raise ValueError(
-            f"dataset {data.folder} is of vehicle {data.vehicle_name!r}, the checkpoint of "
-            f"{checkpoint.vehicle!r}: calibrate on the vehicle's own training data"
-        )
     if checkpoint.method not in ("scate", "svdd") or checkpoint.config.model.score != "radius":
         raise ValueError(
             f"otsu_radius2 rescales the radius of a scate or svdd checkpoint with score "
             f"'radius', got {checkpoint.method!r} with {checkpoint.config.model.score!r}"
         )
-    predictor = Predictor(checkpoint)
-    chosen = sample_tiles(data, predictor.min_points, max_tiles, seed)
-    t = otsu_threshold(np.concatenate([tile_scores(predictor, data, i) for i in chosen]))
+    scores, _ = sampled_tile_scores(checkpoint, data, max_tiles=max_tiles, seed=seed)
+    t = otsu_threshold(np.concatenate(scores))
     if not 0.0 < t < 1.0:
         raise ValueError(f"Otsu's threshold of the training scores is {t}: one group only")
     r2 = float(checkpoint.model["radius2"]) * -float(np.log2(t))
@@ -192,10 +200,8 @@ def set_otsu_midpoint(
     model_config = dataclasses.replace(ckpt.config.model, score_midpoint="otsu")
     config = ckpt.config.replace(model=model_config)
     state = {**ckpt.model, "radius2": torch.tensor(r2, dtype=ckpt.model["radius2"].dtype)}
-    out = Checkpoint(config, ckpt.meta, state, ckpt.train_state)
-    out = Checkpoint(
-        config, {**ckpt.meta, **score_quantile_meta(out, data)}, state, ckpt.train_state
-    )
+    out = dataclasses.replace(ckpt, config=config, model=state)
+    out.meta = {**out.meta, **score_quantile_meta(out, data, max_tiles=max_tiles, seed=seed)}
     save_checkpoint(path, out)
     return r2, t
 

@@ -8,7 +8,9 @@ sub-table of :class:`ModelConfig` fields; unknown keys are rejected with a messa
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -22,6 +24,26 @@ METHODS = ("scate", "svdd", "soft_svdd", "nnpu")
 """Classification methods: ScaTE (SVDD on positives + Sinkhorn clustering of unlabeled),
 Deep SVDD (one-class, positives only), soft-boundary Deep SVDD (radius R, nu) and nnPU
 (non-negative PU risk, sigmoid loss). All share the backbone and the regression heads."""
+
+
+@functools.cache
+def _literal_fields(cls: type) -> tuple[tuple[str, tuple[Any, ...]], ...]:
+    """``(name, allowed values)`` of every ``Literal`` field of dataclass ``cls``."""
+    hints = typing.get_type_hints(cls)
+    return tuple(
+        (f.name, typing.get_args(hints[f.name]))
+        for f in dataclasses.fields(cls)
+        if typing.get_origin(hints[f.name]) is Literal
+    )
+
+
+def _check_literals(obj: Any) -> None:
+    """Raise ValueError naming the first ``Literal`` field of ``obj`` outside its values (the
+    TOML loader checks them too; this covers direct construction)."""
+    for name, allowed in _literal_fields(type(obj)):
+        value = getattr(obj, name)
+        if value not in allowed:
+            raise ValueError(f"{name} must be one of {list(allowed)}, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -199,18 +221,11 @@ class ModelConfig:
             raise ValueError(f"centre_share must be in (0, 1), got {self.centre_share}")
         if not 0 <= self.radius_quantile < 1:
             raise ValueError(f"radius_quantile must be in [0, 1), got {self.radius_quantile}")
-        if self.score_midpoint not in ("positives", "otsu"):
-            raise ValueError(
-                f"score_midpoint must be 'positives' or 'otsu', got {self.score_midpoint!r}"
-            )
+        _check_literals(self)
         if self.score_midpoint == "otsu" and self.score != "radius":
             raise ValueError(
                 f"score_midpoint 'otsu' rescales R^2, so it needs score = 'radius', got "
                 f"{self.score!r}"
-            )
-        if self.svdd_embedding not in ("unit", "euclidean"):
-            raise ValueError(
-                f"svdd_embedding must be 'unit' or 'euclidean', got {self.svdd_embedding!r}"
             )
         if self.temperature <= 0:
             raise ValueError(f"temperature must be > 0, got {self.temperature}")
@@ -280,6 +295,7 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise ValueError(f"method {self.method!r} is not one of {list(METHODS)}")
+        _check_literals(self)
         for name in ("steps", "batch_size", "checkpoint_every"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")

@@ -558,12 +558,14 @@ class NavigationCost:
         d = torch.where(torch.isfinite(d), d, euclid + cfg.ctg_unreachable_m)
         return torch.where(d < 0, euclid, d)
 
-    def uncertainty(
+    def uncertainty_parts(
         self, wheels: MapLookup, body: MapLookup | None, chassis: MapLookup | None = None
-    ) -> torch.Tensor:
-        """``(K, T)`` Uncertainty before ``alpha1``: wheels (and ``body`` footprint points) on
-        non-traversable cells, wheels on unknown cells, and with ``chassis`` (the lookups at
-        :attr:`ClearanceCheck.points_body`) chassis points over stranding terrain."""
+    ) -> dict[str, torch.Tensor]:
+        """The summands of :meth:`uncertainty`, each ``(K, T)``: ``wheels_blocked`` (wheels on
+        non-traversable cells), ``wheels_unseen`` (wheels on unknown cells, within
+        ``unknown_horizon_s``), and, where given, ``body_blocked`` (``body`` footprint points
+        on non-traversable cells) and ``clearance`` (``chassis``, the lookups at
+        :attr:`ClearanceCheck.points_body`, over stranding terrain)."""
         cfg = self.config
         thr = self.costmap.config.traversable_threshold
         blocked = wheels.known & (wheels.score < thr)
@@ -571,34 +573,54 @@ class NavigationCost:
         if cfg.unknown_horizon_s is not None:
             reached = self.dynamics.dt_s * torch.arange(1, unknown.shape[-1] + 1)
             unknown = torch.where(reached <= cfg.unknown_horizon_s + 1e-9, unknown, 0)
-        cost = cfg.hard_penalty * blocked.sum(-1) + cfg.unknown_penalty * unknown
+        parts = {
+            "wheels_blocked": cfg.hard_penalty * blocked.sum(-1),
+            "wheels_unseen": cfg.unknown_penalty * unknown,
+        }
         if body is not None:
-            cost = cost + cfg.hard_penalty * (body.known & (body.score < thr)).sum(-1)
+            parts["body_blocked"] = cfg.hard_penalty * (body.known & (body.score < thr)).sum(-1)
         if chassis is not None and self.clearance is not None:
-            cost = cost + cfg.hard_penalty * self.clearance.strikes(wheels, chassis)
+            parts["clearance"] = cfg.hard_penalty * self.clearance.strikes(wheels, chassis)
+        return parts
+
+    def uncertainty(
+        self, wheels: MapLookup, body: MapLookup | None, chassis: MapLookup | None = None
+    ) -> torch.Tensor:
+        """``(K, T)`` Uncertainty before ``alpha1``: the sum of :meth:`uncertainty_parts`."""
+        cost = sum(self.uncertainty_parts(wheels, body, chassis).values())
         return cost.to(self.dynamics.dtype)
+
+    def lookups(self, states: torch.Tensor) -> tuple[MapLookup, MapLookup | None, MapLookup | None]:
+        """Map lookups of rollouts ``states`` (K, T, state_dim): the wheels, the body footprint
+        (``None`` without ``check_body``) and the chassis points (``None`` without
+        ``check_clearance``), as the Uncertainty term reads them."""
+        cfg = self.config
+        wheels = self.costmap.lookup(self.dynamics.wheel_positions(states))
+        body, chassis = None, None
+        if self.clearance is not None:
+            # the clearance points start with the body footprint: one lookup for both
+            chassis = self.costmap.lookup(
+                self.dynamics.body_points(states, self.clearance.points_body)
+            )
+            if cfg.check_body:
+                p = len(self.body_points)
+                body = MapLookup(*(field[..., :p] for field in chassis))
+        elif cfg.check_body:
+            body = self.costmap.lookup(self.dynamics.body_points(states, self.body_points))
+        return wheels, body, chassis
 
     def __call__(self, states: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         cfg, pol = self.config, self.policy
         dtype = self.dynamics.dtype
         zeros = torch.zeros(states.shape[:-1], dtype=dtype)
-        wheels = self.costmap.lookup(self.dynamics.wheel_positions(states))
         uncertainty = zeros
         invalid_cost = zeros
         stabilizing = zeros
         if pol.alpha1 > 0:
-            body, chassis = None, None
-            if self.clearance is not None:
-                # the clearance points start with the body footprint: one lookup for both
-                chassis = self.costmap.lookup(
-                    self.dynamics.body_points(states, self.clearance.points_body)
-                )
-                if cfg.check_body:
-                    p = len(self.body_points)
-                    body = MapLookup(*(field[..., :p] for field in chassis))
-            elif cfg.check_body:
-                body = self.costmap.lookup(self.dynamics.body_points(states, self.body_points))
+            wheels, body, chassis = self.lookups(states)
             uncertainty = self.uncertainty(wheels, body, chassis)
+        else:
+            wheels = self.costmap.lookup(self.dynamics.wheel_positions(states))
         if pol.alpha2 > 0 and self.stability is not None:
             stabilizing, invalid = self.stability(wheels, states, self.costmap)
             stabilizing = cfg.stabilizing_weight * stabilizing.to(dtype)

@@ -43,6 +43,12 @@ def test_otsu_threshold_falls_between_two_groups() -> None:
         otsu_threshold(np.array([np.nan]))
 
 
+def _train(data: TrainingData, method: str = "scate", **kwargs):
+    """A tiny training run from generator seed 0 (no progress bar)."""
+    config = tiny_config(method, **kwargs)
+    return train(config, data, generator=torch.Generator().manual_seed(0), progress=False)
+
+
 def _scores(ckpt, data: TrainingData) -> np.ndarray:
     pred = Predictor(ckpt)
     return np.concatenate([tile_scores(pred, data, i) for i in range(len(data.tiles))])
@@ -52,16 +58,9 @@ def test_otsu_midpoint_puts_half_at_otsu_and_rewriting_equals_training(
     synthetic_dataset: Path, tmp_path: Path
 ) -> None:
     data = TrainingData(synthetic_dataset)
-    plain = train(
-        tiny_config(steps=4), data, generator=torch.Generator().manual_seed(0), progress=False
-    )
+    plain = _train(data, steps=4)
     otsu_model = dataclasses.replace(TINY_MODEL, score_midpoint="otsu")
-    trained = train(
-        tiny_config(steps=4, model=otsu_model),
-        data,
-        generator=torch.Generator().manual_seed(0),
-        progress=False,
-    )
+    trained = _train(data, steps=4, model=otsu_model)
     # the same weights, another radius: a monotone change of the score
     assert all(torch.equal(plain.model[k], trained.model[k]) for k in plain.model if k != "radius2")
     before, after = _scores(plain, data), _scores(trained, data)
@@ -92,12 +91,7 @@ def test_otsu_midpoint_is_refused_where_it_means_nothing(
     with pytest.raises(ValueError, match="needs score = 'radius'"):
         dataclasses.replace(TINY_MODEL, score_midpoint="otsu", score="cosine")
     data = TrainingData(synthetic_dataset)
-    nnpu = train(
-        tiny_config("nnpu", steps=2),
-        data,
-        generator=torch.Generator().manual_seed(0),
-        progress=False,
-    )
+    nnpu = _train(data, "nnpu", steps=2)
     path = tmp_path / "nnpu.pt"
     save_checkpoint(path, nnpu)
     with pytest.raises(ValueError, match="scate or svdd checkpoint"):
@@ -108,9 +102,7 @@ def test_calibration_stores_positive_score_quantiles_and_keeps_the_weights(
     synthetic_dataset: Path, tmp_path: Path
 ) -> None:
     data = TrainingData(synthetic_dataset)
-    ck = train(
-        tiny_config(steps=3), data, generator=torch.Generator().manual_seed(0), progress=False
-    )
+    ck = _train(data, steps=3)
     q = np.asarray(ck.meta["positive_score_quantiles"])
     assert q.shape == (101,) and (np.diff(q) >= 0).all() and 0 <= q[0] and q[-1] <= 1
     # the quantiles are those of the positives' scores, the whole tile through the network

@@ -336,6 +336,14 @@ def test_clearance_check_charges_a_bump_under_a_low_chassis(vehicle: str, strike
     assert float(cost_off[0]) == float(cost_off[1])  # the block is traversable to the classifier
     penalty = on.config.hard_penalty * on.policy.alpha1
     assert (float(cost_on[0] - cost_off[0]) >= penalty) is strikes
+    # the split names the clearance strikes, and its parts add up to the term
+    lookups = on.lookups(states)
+    parts = on.uncertainty_parts(*lookups)
+    assert set(parts) == {"wheels_blocked", "wheels_unseen", "body_blocked", "clearance"}
+    assert (float(parts["clearance"][0, 0]) >= on.config.hard_penalty) is strikes
+    assert float(parts["clearance"][1, 0]) == 0.0
+    assert float(parts["wheels_blocked"].sum() + parts["body_blocked"].sum()) == 0.0
+    torch.testing.assert_close(sum(parts.values()).float(), on.uncertainty(*lookups).float())
     spec = load_vehicle(vehicle)
     strand = spec.ground_clearance_m + spec.suspension_travel_m[1]
     assert strand == pytest.approx(0.21 if strikes else 0.55)
