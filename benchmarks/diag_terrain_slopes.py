@@ -1,12 +1,13 @@
 """Where a checkpoint's terrain misses lie: terrain points scored traversable by ground slope.
 
-    python benchmarks/diag_terrain_slopes.py CKPT DATA SCENE [--threads 1]
+    python benchmarks/diag_terrain_slopes.py CKPT DATA SCENE [--threads 1] [--step-m 0.15]
 
 Scores every core point of ``DATA`` (an eval or val dataset of ``SCENE``) as ``scate-eval``
 does and prints, per terrain class and bin of the true ground slope under the point [deg]
-(central differences of ``SCENE``'s heightfield over +-0.15 m), the point count and the share
-scored >= 0.5; then the same over all terrain points. Reads the ground-truth classes: a
-diagnostic, not a result.
+(central differences of ``SCENE``'s heightfield over +-``--step-m``, 0.15 m by default; half a
+wheelbase gives the grade under the vehicle, as ``scate_gym.limits`` measures its climb limit),
+the point count and the share scored >= 0.5; then the same over all terrain points. Reads the
+ground-truth classes: a diagnostic, not a result.
 """
 
 from __future__ import annotations
@@ -43,17 +44,23 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("data")
     p.add_argument("scene")
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--step-m", type=float, default=0.15, help="half the slope baseline [m]")
     args = p.parse_args(sys.argv[1:] if argv is None else argv)
     torch.set_num_threads(args.threads)
     pred = Predictor.from_checkpoint(args.ckpt)
     result, cloud = evaluate(pred, TrainingData(args.data))
     terrain = scene_terrain(args.scene)
     xy = cloud.xyz[:, :2].astype(np.float64)
-    slope = ground_slope_deg(terrain, xy[:, 0], xy[:, 1])
+    if not args.step_m > 0:
+        p.error(f"--step-m must be > 0 [m], got {args.step_m}")
+    slope = ground_slope_deg(terrain, xy[:, 0], xy[:, 1], args.step_m)
     bins = list(itertools.pairwise(EDGES_DEG))
     print(f"{pred.vehicle} {pred.method} on {args.data}: AUROC {result.auroc:.4f}, ", end="")
     print(f"mean TPR {result.mean_tpr:.4f}\n")
-    print("terrain points scored traversable, by ground slope [deg] (count, share):\n")
+    print(
+        f"terrain points scored traversable, by ground slope over +-{args.step_m} m [deg] "
+        "(count, share):\n"
+    )
     print("| class | " + " | ".join(f"{a}-{b}" for a, b in bins) + " |")
     print("| --- |" + " --- |" * len(bins))
     terrain_pts = np.isin(cloud.semantic, [int(c) for c in POSITIVE_CLASSES])

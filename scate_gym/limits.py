@@ -1,0 +1,250 @@
+"""A vehicle's physical limits, measured in the simulator: the steepest ramp it can climb.
+
+ScaTE learns each vehicle's *own* traversability, so a vehicle-blind ground truth (every
+terrain point traversable for every vehicle) counts a weak vehicle's correct refusals as
+misses. This module measures, with the same PyBullet world the benchmark drives in, how steep
+a planar ramp a vehicle climbs, so that an evaluation can mark the terrain beyond that limit
+(:mod:`scate_model.evaluate`'s vehicle-aware rates).
+
+The trial (:func:`climb_trial`): a straight planar ramp of ``angle_deg`` in +x, its foot and
+crest rounded by a gaussian of 0.3 m as the scene slopes are (:mod:`scate_gym.terrain`), the
+scene friction (1.0). The vehicle starts at rest ``run_up_m`` before the foot, facing up the
+ramp, settles on its brakes, then drives at full throttle, wheel straight. It *climbs* when its
+chassis reaches ``rise_m`` up the ramp within the time limit without rolling over, touching the
+ground with the chassis, or sliding back. :func:`max_climb_angle_deg` bisects the angle.
+
+Frames: world x along the ramp (uphill), z up; heights in metres, angles in degrees.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.ndimage import gaussian_filter
+
+from scate_gym.collect.dataset import atomic_write_bytes
+from scate_gym.semantics import SemanticClass
+from scate_gym.terrain import Pose2D, Terrain
+from scate_gym.vehicle import GRAVITY_MPS2, VehicleSpec, load_vehicle, vehicle_names
+from scate_gym.world import World, WorldConfig, end_event
+
+__all__ = [
+    "ClimbTrial",
+    "climb_trial",
+    "drive_torque_bound_deg",
+    "main",
+    "max_climb_angle_deg",
+    "ramp_terrain",
+]
+
+ROUNDING_M = 0.3
+"""Gaussian sigma rounding the ramp's foot and crest [m], as the scene slopes
+(``scate_gym.terrain._SLOPE_ROUNDING_M``)."""
+
+
+@dataclass(frozen=True)
+class ClimbTrial:
+    """The outcome of one :func:`climb_trial`.
+
+    Attributes:
+        angle_deg: the ramp's angle [deg].
+        climbed: the chassis rose ``rise_m`` within the time limit, upright.
+        reached_m: the highest chassis rise above its start [m].
+        time_s: simulated time until it climbed, or the time limit [s].
+        end: why it stopped early (``end_event``'s reason, ``"chassis_strike"``,
+            ``"slid_back"``), or None.
+    """
+
+    angle_deg: float
+    climbed: bool
+    reached_m: float
+    time_s: float
+    end: str | None
+
+
+def ramp_terrain(angle_deg: float, *, rise_m: float, run_up_m: float, cell_m: float = 0.1):
+    """A flat approach, a planar ramp of ``angle_deg`` rising ``rise_m + 1`` m, a plateau.
+
+    The foot of the ramp is at x = 0; the approach is ``run_up_m + 8`` m long, the plateau
+    10 m, the map 12 m wide (y in [-6, 6]). Class SLOPE on the ramp, GROUND elsewhere.
+    """
+    if not 0.0 < angle_deg < 80.0:
+        raise ValueError(f"angle_deg must be in (0, 80) [deg], got {angle_deg}")
+    if not rise_m > 0 or not run_up_m >= 0:
+        raise ValueError(f"rise_m must be > 0 and run_up_m >= 0, got {rise_m}, {run_up_m}")
+    height = rise_m + 1.0
+    ramp = height / math.tan(math.radians(angle_deg))
+    x0 = -(run_up_m + 8.0)
+    nx = math.ceil((ramp + 10.0 - x0) / cell_m) + 1
+    ny = round(12.0 / cell_m) + 1
+    x = x0 + cell_m * np.arange(nx)
+    profile = np.clip(x * math.tan(math.radians(angle_deg)), 0.0, height)
+    profile = gaussian_filter(profile, ROUNDING_M / cell_m, mode="nearest")
+    heights = np.tile(profile, (ny, 1)).astype(np.float64)
+    classes = np.full((ny, nx), int(SemanticClass.GROUND), np.int8)
+    classes[:, (x > 0.0) & (x < ramp)] = int(SemanticClass.SLOPE)
+    start = Pose2D(-run_up_m, 0.0, 0.0)
+    return Terrain(
+        name=f"ramp_{angle_deg:g}deg",
+        seed=0,
+        heights_m=heights,
+        classes=classes,
+        cell_size_m=cell_m,
+        x_min_m=x0,
+        y_min_m=-6.0,
+        obstacles=(),
+        start=start,
+        goal=Pose2D(ramp + 5.0, 0.0),
+        goal_radius_m=1.0,
+    )
+
+
+def climb_trial(
+    spec: VehicleSpec,
+    angle_deg: float,
+    *,
+    rise_m: float = 4.0,
+    run_up_m: float = 0.0,
+    time_limit_s: float = 40.0,
+    config: WorldConfig | None = None,
+) -> ClimbTrial:
+    """Drive ``spec`` at full throttle up a ramp of ``angle_deg`` (module docstring).
+
+    Args:
+        spec: the vehicle.
+        angle_deg: ramp angle in (0, 80) [deg].
+        rise_m: the chassis rise that counts as climbed [m] (the ramp rises 1 m more). The
+            default 4 m measures the sustained limit: on ramps of 1.5 m rise the suv and the
+            6x6 climbed 4-5 deg above their drive-torque bound from rest, on 4 m ramps they
+            slide back within 1-2 deg of it (session 13).
+        run_up_m: flat distance from the start (the chassis origin) to the ramp's foot [m];
+            0 puts the vehicle's centre at the foot, its front wheels on the ramp.
+        time_limit_s: simulated time allowed [s].
+        config: simulation rates (default :class:`~scate_gym.world.WorldConfig`).
+    """
+    terrain = ramp_terrain(angle_deg, rise_m=rise_m, run_up_m=run_up_m)
+    world = World(terrain, spec, config)
+    try:
+        state = world.reset_vehicle(terrain.start)
+        z0 = float(state.position_m[2])
+        best, steps = 0.0, round(time_limit_s * world.config.control_hz)
+        action = np.array([1.0, 0.0])
+        for i in range(steps):
+            state = world.step(action)
+            rise = float(state.position_m[2]) - z0
+            best = max(best, rise)
+            t = (i + 1) / world.config.control_hz
+            end = end_event(state, terrain)
+            if end is None and state.chassis_strike:
+                end = "chassis_strike"
+            if end is None and best > 0.3 and rise < best - 0.3:
+                end = "slid_back"  # fell 0.3 m below its highest point: it will not climb
+            if end is not None:
+                return ClimbTrial(angle_deg, False, best, t, end)
+            if rise >= rise_m:
+                return ClimbTrial(angle_deg, True, best, t, None)
+        return ClimbTrial(angle_deg, False, best, time_limit_s, None)
+    finally:
+        world.close()
+
+
+def max_climb_angle_deg(
+    spec: VehicleSpec,
+    *,
+    low_deg: float = 2.0,
+    high_deg: float = 45.0,
+    resolution_deg: float = 0.5,
+    **trial_kwargs,
+) -> tuple[float, list[ClimbTrial]]:
+    """The steepest ramp ``spec`` climbs, by bisection between ``low_deg`` and ``high_deg``.
+
+    Assumes a vehicle that climbs a ramp climbs every gentler one (checked at the ends only).
+    Returns the steepest angle that was climbed (``low_deg`` when it climbs none of the tried
+    ones; ``high_deg`` when it climbs that) to within ``resolution_deg``, and every trial.
+
+    Raises:
+        ValueError: ``low_deg >= high_deg`` or a resolution <= 0.
+    """
+    if not 0.0 < low_deg < high_deg or not resolution_deg > 0:
+        raise ValueError(
+            f"need 0 < low_deg < high_deg and resolution_deg > 0, got {low_deg}, {high_deg}, "
+            f"{resolution_deg}"
+        )
+    trials = [climb_trial(spec, high_deg, **trial_kwargs)]
+    if trials[-1].climbed:
+        return high_deg, trials
+    trials.append(climb_trial(spec, low_deg, **trial_kwargs))
+    if not trials[-1].climbed:
+        return low_deg, trials
+    lo, hi = low_deg, high_deg
+    while hi - lo > resolution_deg:
+        mid = 0.5 * (lo + hi)
+        trials.append(climb_trial(spec, mid, **trial_kwargs))
+        lo, hi = (mid, hi) if trials[-1].climbed else (lo, mid)
+    return lo, trials
+
+
+def drive_torque_bound_deg(spec: VehicleSpec) -> float:
+    """The steepest grade the drive torque can hold the vehicle on at rest [deg]:
+    ``asin(drive_torque / (wheel_radius * mass * g))``, 90 when the torque exceeds the weight.
+    Traction and rolling resistance only lower it."""
+    ratio = spec.drive_torque_nm / (spec.wheel_radius_m * spec.mass_kg * GRAVITY_MPS2)
+    return math.degrees(math.asin(min(1.0, ratio)))
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m scate_gym.limits [--vehicle V ...] [--run-up-m 0 5] [--json FILE]``: the
+    steepest ramp each vehicle climbs from each run-up, and its drive-torque bound."""
+    argv = sys.argv[1:] if argv is None else argv
+    p = argparse.ArgumentParser(prog="python -m scate_gym.limits", description=main.__doc__)
+    p.add_argument("--vehicle", nargs="+", default=vehicle_names(), help="names or TOML paths")
+    p.add_argument("--run-up-m", nargs="+", type=float, default=[0.0, 5.0])
+    p.add_argument("--rise-m", type=float, default=4.0)
+    p.add_argument("--resolution-deg", type=float, default=0.5)
+    p.add_argument("--json", type=Path, help="write the results here (atomically)")
+    args = p.parse_args(argv)
+    rows = []
+    for name in args.vehicle:
+        spec = load_vehicle(name)
+        for run_up in args.run_up_m:
+            t0 = time.perf_counter()
+            angle, trials = max_climb_angle_deg(
+                spec, resolution_deg=args.resolution_deg, rise_m=args.rise_m, run_up_m=run_up
+            )
+            rows.append(
+                {
+                    "vehicle": spec.name,
+                    "run_up_m": run_up,
+                    "rise_m": args.rise_m,
+                    "max_climb_deg": angle,
+                    "drive_torque_bound_deg": drive_torque_bound_deg(spec),
+                    "trials": [asdict(t) for t in trials],
+                    "wall_s": time.perf_counter() - t0,
+                }
+            )
+            r = rows[-1]
+            print(
+                f"{spec.name:12s} run-up {run_up:4.1f} m: climbs {angle:5.1f} deg "
+                f"(drive-torque bound {r['drive_torque_bound_deg']:5.1f} deg, "
+                f"{len(trials)} trials, {r['wall_s']:.0f} s)",
+                flush=True,
+            )
+    if args.json:
+        from scate_gym import __version__
+
+        payload = {"command": ["python", "-m", "scate_gym.limits", *argv], "version": __version__}
+        payload["results"] = rows
+        atomic_write_bytes(args.json, (json.dumps(payload, indent=2) + "\n").encode())
+        print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
