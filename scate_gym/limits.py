@@ -122,8 +122,8 @@ def climb_trial(
         angle_deg: ramp angle in (0, 80) [deg].
         rise_m: the chassis rise that counts as climbed [m] (the ramp rises 1 m more). The
             default 4 m measures the sustained limit: on ramps of 1.5 m rise the suv and the
-            6x6 climbed 4-5 deg above their drive-torque bound from rest, on 4 m ramps they
-            slide back within 1-2 deg of it (session 13).
+            6x6 climbed 4.7 and 3.0 deg above their drive-torque bound from rest, with 4 m
+            they stop within 0.6 deg of it (session 13, ``benchmarks/results/vehicles``).
         run_up_m: flat distance from the start (the chassis origin) to the ramp's foot [m];
             0 puts the vehicle's centre at the foot, its front wheels on the ramp.
         time_limit_s: simulated time allowed [s].
