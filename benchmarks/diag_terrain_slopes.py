@@ -46,13 +46,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--step-m", type=float, default=0.15, help="half the slope baseline [m]")
     args = p.parse_args(sys.argv[1:] if argv is None else argv)
+    if not args.step_m > 0:
+        p.error(f"--step-m must be > 0 [m], got {args.step_m}")
     torch.set_num_threads(args.threads)
     pred = Predictor.from_checkpoint(args.ckpt)
     result, cloud = evaluate(pred, TrainingData(args.data))
     terrain = scene_terrain(args.scene)
     xy = cloud.xyz[:, :2].astype(np.float64)
-    if not args.step_m > 0:
-        p.error(f"--step-m must be > 0 [m], got {args.step_m}")
     slope = ground_slope_deg(terrain, xy[:, 0], xy[:, 1], args.step_m)
     bins = list(itertools.pairwise(EDGES_DEG))
     print(f"{pred.vehicle} {pred.method} on {args.data}: AUROC {result.auroc:.4f}, ", end="")

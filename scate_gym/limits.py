@@ -29,9 +29,10 @@ from pathlib import Path
 import numpy as np
 from scipy.ndimage import gaussian_filter
 
+from scate_gym import __version__
 from scate_gym.collect.dataset import atomic_write_bytes
 from scate_gym.semantics import SemanticClass
-from scate_gym.terrain import Pose2D, Terrain
+from scate_gym.terrain import _SLOPE_ROUNDING_M, Pose2D, Terrain
 from scate_gym.vehicle import GRAVITY_MPS2, VehicleSpec, load_vehicle, vehicle_names
 from scate_gym.world import World, WorldConfig, end_event
 
@@ -43,10 +44,6 @@ __all__ = [
     "max_climb_angle_deg",
     "ramp_terrain",
 ]
-
-ROUNDING_M = 0.3
-"""Gaussian sigma rounding the ramp's foot and crest [m], as the scene slopes
-(``scate_gym.terrain._SLOPE_ROUNDING_M``)."""
 
 
 @dataclass(frozen=True)
@@ -69,7 +66,9 @@ class ClimbTrial:
     end: str | None
 
 
-def ramp_terrain(angle_deg: float, *, rise_m: float, run_up_m: float, cell_m: float = 0.1):
+def ramp_terrain(
+    angle_deg: float, *, rise_m: float, run_up_m: float, cell_m: float = 0.1
+) -> Terrain:
     """A flat approach, a planar ramp of ``angle_deg`` rising ``rise_m + 1`` m, a plateau.
 
     The foot of the ramp is at x = 0; the approach is ``run_up_m + 8`` m long, the plateau
@@ -86,7 +85,7 @@ def ramp_terrain(angle_deg: float, *, rise_m: float, run_up_m: float, cell_m: fl
     ny = round(12.0 / cell_m) + 1
     x = x0 + cell_m * np.arange(nx)
     profile = np.clip(x * math.tan(math.radians(angle_deg)), 0.0, height)
-    profile = gaussian_filter(profile, ROUNDING_M / cell_m, mode="nearest")
+    profile = gaussian_filter(profile, _SLOPE_ROUNDING_M / cell_m, mode="nearest")
     heights = np.tile(profile, (ny, 1)).astype(np.float64)
     classes = np.full((ny, nx), int(SemanticClass.GROUND), np.int8)
     classes[:, (x > 0.0) & (x < ramp)] = int(SemanticClass.SLOPE)
@@ -237,8 +236,6 @@ def main(argv: list[str] | None = None) -> int:
                 flush=True,
             )
     if args.json:
-        from scate_gym import __version__
-
         payload = {"command": ["python", "-m", "scate_gym.limits", *argv], "version": __version__}
         payload["results"] = rows
         atomic_write_bytes(args.json, (json.dumps(payload, indent=2) + "\n").encode())
