@@ -74,6 +74,16 @@ def gather(features: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
     return out.reshape(*index.shape, c)
 
 
+def _max_pool(x: torch.Tensor) -> torch.Tensor:
+    """(B, M, K, C) -> (B, M, C), the maximum over the K neighbours. Without autograd it is
+    ``amax`` (no argmax kept: about 10 times faster on CPU, the same values); with autograd
+    ``max``, whose gradient goes to one neighbour where ``amax`` would split it between ties,
+    so that training is unchanged."""
+    if torch.is_grad_enabled():
+        return x.max(dim=2).values
+    return x.amax(dim=2)
+
+
 class SharedMLP(nn.Module):
     """Linear + LayerNorm + LeakyReLU(0.2) on the last dim of any (..., C) tensor.
 
@@ -115,8 +125,22 @@ class AttentivePooling(nn.Module):
         return self.mlp((weights * x).sum(dim=2))
 
 
+CHUNK_ELEMENTS = 1 << 19
+"""Inference works through the query points in chunks whose widest (chunk, K, C) neighbourhood
+tensor holds about this many floats (2 MiB), so that the chain of memory-bound per-neighbour
+ops runs in cache instead of streaming (N, K, C) tensors through memory. Measured on two cores
+(``benchmarks/perf/model.py``): the same values, bit for bit; see the perf README for the
+speed-up."""
+
+
 class LocalFeatureAggregation(nn.Module):
-    """Two rounds of relative spatial encoding + attentive pooling (the paper's LFA block)."""
+    """Two rounds of relative spatial encoding + attentive pooling (the paper's LFA block).
+
+    Without autograd (inference) and outside ``torch.compile``, each round runs over chunks of
+    the query points (:data:`CHUNK_ELEMENTS`); every point's output depends only on its own
+    neighbourhood, so the result is the same as in one pass. With autograd, or under
+    ``torch.compile`` (which fuses the chain itself), it is one pass.
+    """
 
     def __init__(self, c_in: int, c_out: int, geometry_bias: bool = False) -> None:
         super().__init__()
@@ -126,13 +150,37 @@ class LocalFeatureAggregation(nn.Module):
         self.pos2 = SharedMLP(c_in, half)
         self.pool2 = AttentivePooling(2 * half, c_out)
 
+    def _geometry(self, xyz: torch.Tensor, neighbours: torch.Tensor, start: int) -> torch.Tensor:
+        """(B, M, K, 4) offsets to the neighbours and their length [m] of the M query points
+        from ``start`` on (``neighbours`` is their (B, M, K) slice)."""
+        centre = xyz[:, start : start + neighbours.shape[1]]
+        rel = gather(xyz, neighbours) - centre.unsqueeze(2)  # (B, M, K, 3)
+        return torch.cat([rel, rel.norm(dim=-1, keepdim=True)], dim=-1)
+
     def forward(self, xyz: torch.Tensor, neighbours: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
-        rel = gather(xyz, neighbours) - xyz.unsqueeze(2)  # (B, N, K, 3)
-        geo = torch.cat([rel, rel.norm(dim=-1, keepdim=True)], dim=-1)
-        pos = self.pos1(geo)
-        y = self.pool1(torch.cat([gather(x, neighbours), pos], dim=-1))
-        pos = self.pos2(pos)
-        return self.pool2(torch.cat([gather(y, neighbours), pos], dim=-1))
+        n, k = neighbours.shape[1], neighbours.shape[2]
+        if torch.is_grad_enabled() or torch.compiler.is_compiling():
+            step = n
+        else:
+            widest = max(self.pool1.score.in_features, self.pool2.score.in_features)
+            step = max(1, CHUNK_ELEMENTS // (k * widest))
+        if step >= n:  # one pass (training): the position encoding is kept for round two
+            pos = self.pos1(self._geometry(xyz, neighbours, 0))
+            y = self.pool1(torch.cat([gather(x, neighbours), pos], dim=-1))
+            return self.pool2(torch.cat([gather(y, neighbours), self.pos2(pos)], dim=-1))
+        ys = []
+        for s in range(0, n, step):
+            nbr = neighbours[:, s : s + step]
+            pos = self.pos1(self._geometry(xyz, nbr, s))
+            ys.append(self.pool1(torch.cat([gather(x, nbr), pos], dim=-1)))
+        y = torch.cat(ys, dim=1)
+        outs = []
+        for s in range(0, n, step):
+            nbr = neighbours[:, s : s + step]
+            # round two recomputes the chunk's position encoding: cheaper than keeping it
+            pos = self.pos2(self.pos1(self._geometry(xyz, nbr, s)))
+            outs.append(self.pool2(torch.cat([gather(y, nbr), pos], dim=-1)))
+        return torch.cat(outs, dim=1)
 
 
 class DilatedResidualBlock(nn.Module):
@@ -196,7 +244,7 @@ class RandLANet(nn.Module):
         for level, block in enumerate(self.encoder):
             x = block(levels.xyz[level], levels.neighbours[level], x)
             # random sub-sampling: max-pool each kept point's neighbourhood
-            x = gather(x, levels.pool[level]).max(dim=2).values
+            x = _max_pool(gather(x, levels.pool[level]))
             skips.append(x)
         x = self.bottleneck(x)
         # skips[l] lives at level l; skips[-1] (== x before the bottleneck) at level L

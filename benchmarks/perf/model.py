@@ -4,13 +4,17 @@ Run (with the package installed)::
 
     python benchmarks/perf/model.py [--data data/train/suv] [--points 65536] [--repeats 5] \
         [--train-steps 20] [--config benchmarks/configs/model/scate.toml] [--restarts 2] \
-        [--compile] [--json FILE]
+        [--compile] [--one-pass] [--json FILE]
 
 - ``inference``: ``Predictor.features`` + ``score`` on a cloud of ``--points`` points cut from
   the dataset (the nearest points to a driven-path sample, at the map's 0.1 m voxels), split
   into the KD-tree index building (``neighbours_s``) and the network's forward pass
   (``forward_s``), at 1 and at 2 torch threads; the target is 0.1 s in total (10 Hz). The
-  ratio ``2 threads / 1 thread`` is the peer comparison made in the same run. With
+  ratio ``2 threads / 1 thread`` is the peer comparison made in the same run. The eager
+  forward works through each LFA block in cache-sized chunks of points
+  (``scate_model.randlanet.CHUNK_ELEMENTS``); ``--one-pass`` also times it in one pass over
+  the whole cloud (as training runs it, the layout before session 14), and
+  ``chunked / one-pass`` at 2 threads is that peer ratio. With
   ``--compile`` the same is timed with the backbone under ``torch.compile``
   (``Predictor(compile=True)``), and ``compiled / eager`` at 2 threads is the peer ratio; the
   first, untimed forward pass (``first_forward_s``) is where it compiles.
@@ -38,6 +42,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import run_header, write_json_atomic
 
+from scate_model import randlanet
 from scate_model.config import TrainConfig, load_train_config
 from scate_model.data import TrainingData
 from scate_model.neighbours import collate, levels_for
@@ -54,8 +59,21 @@ def _cloud(data: TrainingData, n: int, rng: np.random.Generator) -> np.ndarray:
     return tile.points[np.sort(idx)]
 
 
-def bench_inference(pred: Predictor, cloud: np.ndarray, repeats: int, threads: int) -> dict:
+def bench_inference(
+    pred: Predictor, cloud: np.ndarray, repeats: int, threads: int, one_pass: bool = False
+) -> dict:
     torch.set_num_threads(threads)
+    chunk = randlanet.CHUNK_ELEMENTS
+    if one_pass:
+        randlanet.CHUNK_ELEMENTS = 1 << 62  # every LFA in a single chunk
+    try:
+        row = _time_inference(pred, cloud, repeats, threads)
+    finally:
+        randlanet.CHUNK_ELEMENTS = chunk
+    return {**row, "chunked": not one_pass and not pred.compiled}
+
+
+def _time_inference(pred: Predictor, cloud: np.ndarray, repeats: int, threads: int) -> dict:
     m = pred.config.model
     nb, fw = [], []
     first_s = 0.0
@@ -126,6 +144,11 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="also time the backbone under torch.compile (Predictor(compile=True))",
     )
+    p.add_argument(
+        "--one-pass",
+        action="store_true",
+        help="also time the eager forward with each LFA block in one pass (no chunks)",
+    )
     p.add_argument("--restarts", type=int, default=1, help="scate-train --restarts of the model")
     p.add_argument("--json", type=Path)
     args = p.parse_args(argv)
@@ -148,7 +171,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.compile:
         preds.append(Predictor(checkpoint, compile=True))
     inference = [bench_inference(p, cloud, args.repeats, t) for p in preds for t in (1, 2)]
-    total = {(r["compiled"], r["threads"]): r["total_s"] for r in inference}
+    if args.one_pass:
+        inference += [bench_inference(preds[0], cloud, args.repeats, t, True) for t in (1, 2)]
+    total = {(r["compiled"], r["chunked"], r["threads"]): r["total_s"] for r in inference}
     training = []
     if args.train_steps > 0:
         training = [
@@ -161,9 +186,12 @@ def main(argv: list[str] | None = None) -> int:
         "points": len(cloud),
         "params": sum(p.numel() for p in net.parameters()),
         "inference": inference,
-        "inference_ratio_2_over_1_thread": total[(False, 2)] / total[(False, 1)],
+        "inference_ratio_2_over_1_thread": total[(False, True, 2)] / total[(False, True, 1)],
         "inference_ratio_compiled_over_eager_2_threads": (
-            total[(True, 2)] / total[(False, 2)] if args.compile else None
+            total[(True, False, 2)] / total[(False, True, 2)] if args.compile else None
+        ),
+        "inference_ratio_chunked_over_one_pass_2_threads": (
+            total[(False, True, 2)] / total[(False, False, 2)] if args.one_pass else None
         ),
         "inference_target_s": 0.1,
         "training": training,
@@ -177,11 +205,15 @@ def main(argv: list[str] | None = None) -> int:
         "   (target 0.1 s, 10 Hz)"
     )
     for r in inference:
-        kind = "compiled" if r["compiled"] else "eager"
+        kind = "compiled" if r["compiled"] else ("eager" if r["chunked"] else "one-pass")
         print(
             f"{kind:>8s}  {r['threads']:7d}  {r['neighbours_s']:14.3f}  {r['forward_s']:11.3f}  "
             f"{r['total_s']:9.3f}  {r['hz']:4.1f}  {r['first_forward_s']:17.1f}"
         )
+    for key in ("compiled_over_eager", "chunked_over_one_pass"):
+        ratio = result[f"inference_ratio_{key}_2_threads"]
+        if ratio is not None:
+            print(f"total time at 2 threads, {key.replace('_', ' ')}: {ratio:.3f}")
     if training:
         print(
             f"threads  s/step   one model, {args.restarts} restart(s) [min]"

@@ -44,3 +44,50 @@ def test_geometry_bias_puts_biases_in_the_layers_that_read_metres_only() -> None
         "encoder.0.lfa.pos1.linear.bias",
         "encoder.1.lfa.pos1.linear.bias",
     }
+
+
+def test_chunked_inference_equals_the_one_pass_forward(monkeypatch) -> None:
+    """Without autograd the LFA works through the points in chunks and the sub-sampling pool
+    uses ``amax``; the features equal those of the one-pass autograd forward (training's), to
+    float rounding, for chunk sizes that do not divide the point counts."""
+    import numpy as np
+
+    import scate_model.randlanet as randlanet
+    from scate_model.neighbours import build_levels, collate
+
+    rng = np.random.default_rng(0)
+    clouds = [
+        build_levels(
+            rng.uniform(-5.0, 5.0, (700, 3)).astype(np.float32),
+            num_levels=2,
+            sub_ratio=4,
+            k=8,
+            rng=np.random.default_rng(i),
+        )
+        for i in range(2)
+    ]
+    levels = collate(clouds)  # two clouds: a chunk must not mix them up
+    torch.manual_seed(0)
+    net = RandLANet(3, (8, 16), 16, geometry_bias=True).eval()
+    reference = net(levels).detach()  # autograd on: one pass, max(dim).values
+    chunks = []
+    geometry = randlanet.LocalFeatureAggregation._geometry
+
+    def counting(self, xyz, neighbours, start):
+        chunks.append(neighbours.shape[1])
+        return geometry(self, xyz, neighbours, start)
+
+    monkeypatch.setattr(randlanet.LocalFeatureAggregation, "_geometry", counting)
+    # level 0: 700 points, widest neighbourhood tensor 8 x (2 * 4); level 1: 175 points, 8 x 16
+    level0, level1 = [148] * 4 + [108], [74, 74, 27]
+    for elements, expected in (
+        (8 * 8 * 148, level0 * 2 + level1 * 2),  # both rounds of each level
+        (8 * 8 * 100, [100] * 14 + [50, 50, 50, 25] * 2),
+        (1 << 30, [700, 175]),  # one pass per level
+    ):
+        monkeypatch.setattr(randlanet, "CHUNK_ELEMENTS", elements)
+        chunks.clear()
+        with torch.no_grad():
+            out = net(levels)
+        torch.testing.assert_close(out, reference, rtol=1e-6, atol=1e-6)
+        assert chunks == expected
