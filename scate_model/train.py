@@ -235,9 +235,13 @@ def compute_losses(
         raise ValueError("a training batch without positive points")
     if config.method == "nnpu":
         logits = net.embed(x)
-        cls, _ = nnpu_risk(
+        cls, risk = nnpu_risk(
             logits[pos], logits[~pos], config.class_prior, config.nnpu_beta, config.nnpu_gamma
         )
+        # what is logged as ``cls`` (and ranks ``--restarts``) is the non-negative risk
+        # estimate; the loss back-propagated is ``cls``, which on a gradient-ascent step is
+        # ``-gamma`` times the negative part (about 0 near a collapse), not a risk
+        logged_cls = risk
     else:
         z = net.embed(x)
         zp = z[pos]
@@ -310,10 +314,12 @@ def compute_losses(
             ce = prototype_cross_entropy(scores, assignment, m.temperature)
             cls = svdd + ce
     total = config.regression_weight * reg + cls
+    if config.method != "nnpu":
+        logged_cls = cls
     return {
         "total": total,
         "reg": reg.detach(),
-        "cls": cls.detach(),
+        "cls": logged_cls.detach(),
         "svdd": svdd,
         "ce": ce,
         **extra,
@@ -423,7 +429,8 @@ def plot_losses(history: list[list[float]], path: Path, title: str) -> None:
 
 
 def final_objective(losses_csv: str | Path, window: int = 50) -> float:
-    """Mean classification objective (``cls`` column: SVDD + clustering CE for scate) over the
+    """Mean classification objective (``cls`` column: SVDD + clustering CE for scate, the
+    non-negative PU risk for nnpu since session 14, the loss before) over the
     last ``window`` steps of a run's ``losses.csv``; what ``scate-train --restarts`` minimises.
 
     Raises:

@@ -391,3 +391,24 @@ def test_soft_svdd_radius_leaves_nu_of_the_positives_outside(
         score = net.score(net.features(batch.levels))[batch.positive]
     outside = float((score < 0.5).float().mean())
     assert 0.15 < outside < 0.45, outside
+
+
+def test_nnpu_logs_its_risk_while_it_ascends(synthetic_dataset: Path, monkeypatch) -> None:
+    """Where the negative risk falls below -beta, nnPU back-propagates ``-gamma`` times it (a
+    gradient-ascent step, a loss near 0.5 here), while ``cls`` (the ``losses.csv`` column
+    that ranks ``--restarts``) is the non-negative risk estimate, near 0 for this separation."""
+    data = TrainingData(synthetic_dataset)
+    config = tiny_config("nnpu")
+    batch = make_batch(_crops(data, config, 2))
+    net = build_model(config, data.num_wheels, seed=0)
+    pos = batch.positive
+    # positives scored positive, unlabeled negative: R_u^- ~ 0 < pi R_p^- ~ pi
+    monkeypatch.setattr(net, "embed", lambda x: torch.where(pos, 10.0, -10.0).to(x.dtype))
+    losses = compute_losses(net, config, batch, 0)
+    prior = config.class_prior
+    negative = torch.sigmoid(torch.tensor(-10.0)) - prior * torch.sigmoid(torch.tensor(10.0))
+    assert negative < -config.nnpu_beta
+    risk = prior * torch.sigmoid(torch.tensor(-10.0))  # pi R_p^+ + max(0, negative)
+    torch.testing.assert_close(losses["cls"], risk)
+    ascent = losses["total"] - config.regression_weight * losses["reg"]
+    torch.testing.assert_close(ascent, -config.nnpu_gamma * negative, rtol=1e-5, atol=1e-6)
