@@ -128,9 +128,10 @@ class AttentivePooling(nn.Module):
 CHUNK_ELEMENTS = 1 << 19
 """Inference works through the query points in chunks whose widest (chunk, K, C) neighbourhood
 tensor holds about this many floats (2 MiB), so that the chain of memory-bound per-neighbour
-ops runs in cache instead of streaming (N, K, C) tensors through memory. Measured on two cores
-(``benchmarks/perf/model.py``): the same values, bit for bit; see the perf README for the
-speed-up."""
+ops runs in cache instead of streaming (N, K, C) tensors through memory. On two cores it halves
+the forward pass of a 65k-point cloud (``benchmarks/perf/model.py --one-pass``; the figures are
+in ``benchmarks/results/model/README.md``, Speed). The features are those of one pass: the
+largest difference measured on a 65k-point cloud was 0.0, and the test allows float rounding."""
 
 
 class LocalFeatureAggregation(nn.Module):
