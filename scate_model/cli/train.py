@@ -8,8 +8,10 @@ interruption and it continues), ``losses.csv`` and ``losses.png``.
 
 With ``--restarts N`` it trains seeds ``seed .. seed + N - 1`` (each in ``<work>/seed<S>/``,
 each resumable) and keeps the run whose classification objective (``cls``: SVDD + clustering
-CE for scate, the method's own loss otherwise), averaged over the last 50 steps, is lowest: a
-restart rule that reads no label, as k-means keeps the restart of lowest inertia. The choice
+CE for scate, the non-negative PU risk for nnpu, the method's own loss otherwise), averaged
+over the last 50 steps, is lowest: a restart rule that reads no label, as k-means keeps the
+restart of lowest inertia. (The SVDDs' objective is lowest for a collapsed network, so the
+shipped SVDD configs train one seed.) The choice
 and every seed's objective go to ``<work>/restarts.json`` and the checkpoint's metadata.
 """
 
