@@ -23,6 +23,28 @@ def package_version(name: str) -> str | None:
         return None
 
 
+def cpu_model() -> str | None:
+    """The CPU's model name from ``/proc/cpuinfo`` (Linux), or ``None``."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return None
+
+
+def cpu_microarchitecture() -> str | None:
+    """LLVM's name for the host CPU (e.g. ``znver1``, ``skylake-avx512``: what numba compiles
+    for), or ``None`` without llvmlite. A model name such as ``AMD EPYC`` alone does not say
+    which generation ran a benchmark."""
+    try:
+        import llvmlite.binding as llvm
+    except ImportError:
+        return None
+    return str(llvm.get_host_cpu_name())
+
+
 def run_header(argv: list[str], packages: tuple[str, ...] = ("pybullet",)) -> dict[str, Any]:
     """What made a result: the command, scate-gym's and ``packages``' versions, the machine."""
     return {
@@ -35,6 +57,8 @@ def run_header(argv: list[str], packages: tuple[str, ...] = ("pybullet",)) -> di
             "machine": platform.machine(),
             "processor": platform.processor(),
             "cpu_count": os.cpu_count(),
+            "cpu_model": cpu_model(),
+            "cpu_microarchitecture": cpu_microarchitecture(),
         },
     }
 

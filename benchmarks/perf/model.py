@@ -24,6 +24,15 @@ Run (with the package installed)::
   ``scate-train --restarts`` trains): the training time of one model (target: at most 20
   minutes per model on two cores). ``--train-steps 0`` skips it.
 
+- ``forward_gflop``: the floating-point work of the matrix products (linear layers) in one
+  forward pass and score of the cloud, counted by ``torch.utils.flop_counter`` (elementwise
+  ops such as LayerNorm, softmax and the gathers are not counted), and ``gemm_gflops``, the
+  throughput of a 2048 x 2048 float32 matrix product measured in the same run at 1 and 2
+  threads. ``forward_matmul_bound_s`` is their ratio at 2 threads: the time the forward's
+  matrix products alone would take at this machine's large-GEMM throughput, a lower bound on
+  the forward pass of this network here that no layout change reaches (its products are
+  narrow: 4 to 256 channels). The header's ``cpu_microarchitecture`` says which CPU it was.
+
 Other processes slow every figure; the load average before and after is reported.
 """
 
@@ -103,6 +112,35 @@ def _time_inference(pred: Predictor, cloud: np.ndarray, repeats: int, threads: i
     }
 
 
+def forward_gflop(pred: Predictor, cloud: np.ndarray) -> float:
+    """GFLOP of the matrix products in one forward pass and score of ``cloud`` (one pass, as
+    ``torch.utils.flop_counter.FlopCounterMode`` counts them: 2 per multiply-add)."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    levels = collate([levels_for(cloud, pred.config.model, rng=np.random.default_rng(0))])
+    chunk = randlanet.CHUNK_ELEMENTS
+    randlanet.CHUNK_ELEMENTS = 1 << 62  # chunks do the same work; one pass counts it once
+    try:
+        with torch.no_grad(), FlopCounterMode(display=False) as counter:
+            pred.net.score(pred.net.features(levels)[0])
+    finally:
+        randlanet.CHUNK_ELEMENTS = chunk
+    return counter.get_total_flops() / 1e9
+
+
+def gemm_gflops(threads: int, n: int = 2048, repeats: int = 10) -> float:
+    """Measured float32 GFLOP/s of an ``n x n`` matrix product on ``threads`` torch threads."""
+    torch.set_num_threads(threads)
+    gen = torch.Generator().manual_seed(0)
+    a, b = torch.randn(n, n, generator=gen), torch.randn(n, n, generator=gen)
+    for _ in range(2):
+        a @ b
+    t0 = time.perf_counter()
+    for _ in range(repeats):
+        a @ b
+    return 2 * n**3 * repeats / (time.perf_counter() - t0) / 1e9
+
+
 def bench_training(
     config: TrainConfig, data: TrainingData, steps: int, threads: int, restarts: int = 1
 ) -> dict:
@@ -174,6 +212,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.one_pass:
         inference += [bench_inference(preds[0], cloud, args.repeats, t, True) for t in (1, 2)]
     total = {(r["compiled"], r["chunked"], r["threads"]): r["total_s"] for r in inference}
+    gflop = forward_gflop(preds[0], cloud)
+    gemm = {t: gemm_gflops(t) for t in (1, 2)}
     training = []
     if args.train_steps > 0:
         training = [
@@ -194,6 +234,9 @@ def main(argv: list[str] | None = None) -> int:
             total[(False, True, 2)] / total[(False, False, 2)] if args.one_pass else None
         ),
         "inference_target_s": 0.1,
+        "forward_gflop": gflop,
+        "gemm_gflops": {str(t): v for t, v in gemm.items()},
+        "forward_matmul_bound_s": gflop / gemm[2],
         "training": training,
         "training_target_min": 20.0,
         "load_average_before": load_before,
@@ -210,6 +253,11 @@ def main(argv: list[str] | None = None) -> int:
             f"{kind:>8s}  {r['threads']:7d}  {r['neighbours_s']:14.3f}  {r['forward_s']:11.3f}  "
             f"{r['total_s']:9.3f}  {r['hz']:4.1f}  {r['first_forward_s']:17.1f}"
         )
+    print(
+        f"forward: {gflop:.2f} GFLOP in matrix products; this machine's GEMM "
+        f"{gemm[1]:.1f} / {gemm[2]:.1f} GFLOP/s at 1 / 2 threads, so at least "
+        f"{gflop / gemm[2]:.3f} s for the products alone at 2 threads"
+    )
     for key in ("compiled_over_eager", "chunked_over_one_pass"):
         ratio = result[f"inference_ratio_{key}_2_threads"]
         if ratio is not None:
