@@ -13,15 +13,23 @@ over the last 50 steps, is lowest: a restart rule that reads no label, as k-mean
 restart of lowest inertia. (The SVDDs' objective is lowest for a collapsed network, so the
 shipped SVDD configs train one seed.) The choice
 and every seed's objective go to ``<work>/restarts.json`` and the checkpoint's metadata.
+
+With ``--jobs J`` the seeds train in up to J processes at once, the ``--threads`` (default:
+torch's count) split among them: on two cores, ``--restarts 2 --jobs 2`` trains both seeds side
+by side on one thread each instead of one after the other on two. A seed's run does not depend
+on the process it trains in: the kept checkpoint is bitwise the one ``--threads 1`` gives
+without ``--jobs`` (tests/scate_model/test_end_to_end.py).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
 import shutil
 import sys
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from scate_model.config import METHODS, TrainConfig, load_train_config
@@ -42,10 +50,62 @@ def _parser() -> argparse.ArgumentParser:
         default=1,
         help="train this many seeds from --seed on and keep the lowest final objective (1)",
     )
+    p.add_argument(
+        "--jobs",
+        type=int,
+        default=1,
+        help="train up to this many of the --restarts seeds at once, in separate processes (1)",
+    )
     p.add_argument("--device", default="cpu", help="cpu (default) or cuda")
-    p.add_argument("--threads", type=int, help="torch CPU threads (default: torch's choice)")
+    p.add_argument(
+        "--threads",
+        type=int,
+        help="torch CPU threads in all, split among the --jobs (default: torch's choice)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
+
+
+def _train_seed(
+    data_dir: str, config: TrainConfig, run_dir: Path, device: str, threads: int
+) -> None:
+    """Train ``config`` (its seed) into ``run_dir`` on ``threads`` torch threads: one
+    ``--jobs`` worker process (resumes as :func:`scate_model.train.train` does)."""
+    import torch
+
+    from scate_model.data import TrainingData
+    from scate_model.train import train
+
+    torch.set_num_threads(threads)
+    data = TrainingData(data_dir, config.regression_target)
+    generator = torch.Generator().manual_seed(config.seed)
+    train(config, data, generator=generator, out_dir=run_dir, device=device, progress=False)
+
+
+def _train_in_processes(
+    args: argparse.Namespace, config: TrainConfig, work: Path, threads: int
+) -> None:
+    """Train the seeds of ``--restarts`` in ``--jobs`` spawned processes (not forked: torch's
+    OpenMP threads do not survive a fork), ``threads // jobs`` torch threads each."""
+    jobs = min(args.jobs, args.restarts)
+    per_job = max(1, threads // jobs)
+    seeds = list(range(config.seed, config.seed + args.restarts))
+    print(f"  seeds {seeds} in {jobs} processes of {per_job} thread(s)")
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
+        futures = [
+            pool.submit(
+                _train_seed,
+                args.data,
+                config.replace(seed=s),
+                work / f"seed{s}",
+                args.device,
+                per_job,
+            )
+            for s in seeds
+        ]
+        for future in futures:
+            future.result()  # a worker's error is raised here
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -79,6 +139,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.restarts < 1:
         print(f"scate-train: --restarts must be >= 1, got {args.restarts}", file=sys.stderr)
         return 2
+    if args.jobs < 1:
+        print(f"scate-train: --jobs must be >= 1, got {args.jobs}", file=sys.stderr)
+        return 2
     work = Path(args.work) if args.work else out.with_suffix(".run")
     print(
         f"{config.method} on {data.vehicle_name}: {data.num_points} points, "
@@ -86,7 +149,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     start = time.perf_counter()
     runs = []
+    parallel = args.jobs > 1 and args.restarts > 1
     try:
+        if parallel:
+            _train_in_processes(args, config, work, args.threads or torch.get_num_threads())
+        # with --jobs every seed has finished: train() then only reloads its run
         for seed in range(config.seed, config.seed + args.restarts):
             run_config = config.replace(seed=seed)
             run_dir = work if args.restarts == 1 else work / f"seed{seed}"
@@ -96,7 +163,7 @@ def main(argv: list[str] | None = None) -> int:
                 generator=torch.Generator().manual_seed(seed),
                 out_dir=run_dir,
                 device=args.device,
-                progress=not args.quiet,
+                progress=not args.quiet and not parallel,
             )
             runs.append((seed, run_dir, checkpoint))
     except (CheckpointError, DataError) as exc:

@@ -114,6 +114,37 @@ def test_train_restarts_keep_the_lowest_final_objective(small_dataset: Path, tmp
     assert train_cli.main([*argv, "--restarts", "0"]) == 2
 
 
+def test_train_jobs_train_the_seeds_in_processes_to_the_same_checkpoint(
+    small_dataset: Path, tmp_path: Path
+):
+    """``--jobs 2 --threads 2`` trains the two seeds in two one-thread processes; the kept
+    checkpoint and the restart record equal those of ``--threads 1`` without ``--jobs``."""
+    from scate_model.checkpoint import load_checkpoint
+
+    config = tmp_path / "c.toml"
+    config.write_text(
+        "steps = 3\nbatch_size = 2\ncrop_points = 1024\n"
+        "[model]\nwidths = [8, 16, 32]\nk_neighbours = 8\nfeature_dim = 16\nembed_dim = 8\n"
+    )
+    argv = ["--data", str(small_dataset), "--method", "scate", "--config", str(config)]
+    argv += ["--restarts", "2", "--quiet"]
+    threads = torch.get_num_threads()
+    try:
+        one, two = tmp_path / "one.pt", tmp_path / "two.pt"
+        assert train_cli.main([*argv, "--out", str(one), "--threads", "1"]) == 0
+        assert train_cli.main([*argv, "--out", str(two), "--threads", "2", "--jobs", "2"]) == 0
+    finally:
+        torch.set_num_threads(threads)
+    a, b = load_checkpoint(one), load_checkpoint(two)
+    assert a.meta["restarts"] == b.meta["restarts"]
+    assert a.model.keys() == b.model.keys()
+    assert all(torch.equal(a.model[k], b.model[k]) for k in a.model)
+    for seed in (0, 1):  # both seeds trained to the end, in their own run folders
+        run = load_checkpoint(tmp_path / "two.run" / f"seed{seed}" / "model.pt")
+        assert run.meta["step"] == 3 and run.config.seed == seed
+    assert train_cli.main([*argv, "--out", str(two), "--jobs", "0"]) == 2
+
+
 def test_final_objective_is_the_mean_cls_of_the_last_steps(tmp_path: Path) -> None:
     from scate_model.train import final_objective
 
