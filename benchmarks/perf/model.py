@@ -29,9 +29,10 @@ Run (with the package installed)::
   ops such as LayerNorm, softmax and the gathers are not counted), and ``gemm_gflops``, the
   throughput of a 2048 x 2048 float32 matrix product measured in the same run at 1 and 2
   threads. ``forward_matmul_bound_s`` is their ratio at 2 threads: the time the forward's
-  matrix products alone would take at this machine's large-GEMM throughput, a lower bound on
-  the forward pass of this network here that no layout change reaches (its products are
-  narrow: 4 to 256 channels). The header's ``cpu_microarchitecture`` says which CPU it was.
+  matrix products alone would take at this machine's large-GEMM throughput: a lower bound on
+  the forward pass as the network computes it, whatever the layout or kernel (its products
+  are narrow, 4 to 256 channels, and run below that rate). The header's
+  ``cpu_microarchitecture`` says which CPU it was.
 
 Other processes slow every figure; the load average before and after is reported.
 """

@@ -16,9 +16,13 @@ and every seed's objective go to ``<work>/restarts.json`` and the checkpoint's m
 
 With ``--jobs J`` the seeds train in up to J processes at once, the ``--threads`` (default:
 torch's count) split among them: on two cores, ``--restarts 2 --jobs 2`` trains both seeds side
-by side on one thread each instead of one after the other on two. A seed's run does not depend
-on the process it trains in: the kept checkpoint is bitwise the one ``--threads 1`` gives
-without ``--jobs`` (tests/scate_model/test_end_to_end.py).
+by side on one thread each instead of one after the other on two. A seed trains in its worker
+as it would in the main process on the same thread count: ``--threads 2 --jobs 2`` keeps
+bitwise the checkpoint of ``--threads 1`` without ``--jobs``
+(tests/scate_model/test_end_to_end.py). On session 15's two cores it was no faster: 24.7 min
+for the shipped ScaTE config, data loading included, against 22.4 min of training steps one
+seed after the other (benchmarks/results/model/README.md, Speed). Where one process scales
+badly over many threads, side by side processes can use them better.
 """
 
 from __future__ import annotations
