@@ -115,10 +115,11 @@ def test_train_restarts_keep_the_lowest_final_objective(small_dataset: Path, tmp
 
 
 def test_train_jobs_train_the_seeds_in_processes_to_the_same_checkpoint(
-    small_dataset: Path, tmp_path: Path
+    small_dataset: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ):
     """``--jobs 2 --threads 2`` trains the two seeds in two one-thread processes; the kept
-    checkpoint and the restart record equal those of ``--threads 1`` without ``--jobs``."""
+    checkpoint and the restart record equal those of ``--threads 1`` without ``--jobs``. A
+    worker's error (run folders of another config) comes back as the CLI's error."""
     from scate_model.checkpoint import load_checkpoint
 
     config = tmp_path / "c.toml"
@@ -143,6 +144,15 @@ def test_train_jobs_train_the_seeds_in_processes_to_the_same_checkpoint(
         run = load_checkpoint(tmp_path / "two.run" / f"seed{seed}" / "model.pt")
         assert run.meta["step"] == 3 and run.config.seed == seed
     assert train_cli.main([*argv, "--out", str(two), "--jobs", "0"]) == 2
+    capsys.readouterr()
+    other = tmp_path / "other.toml"
+    other.write_text(config.read_text().replace("steps = 3", "steps = 4"))
+    argv[argv.index(str(config))] = str(other)
+    try:
+        assert train_cli.main([*argv, "--out", str(two), "--threads", "2", "--jobs", "2"]) == 2
+    finally:
+        torch.set_num_threads(threads)
+    assert "belongs to another run" in capsys.readouterr().err
 
 
 def test_final_objective_is_the_mean_cls_of_the_last_steps(tmp_path: Path) -> None:
