@@ -40,10 +40,12 @@ Other processes slow every figure; the load average before and after is reported
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import statistics
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -69,17 +71,24 @@ def _cloud(data: TrainingData, n: int, rng: np.random.Generator) -> np.ndarray:
     return tile.points[np.sort(idx)]
 
 
+@contextlib.contextmanager
+def _one_pass(enabled: bool = True) -> Iterator[None]:
+    """Every LFA block in a single chunk while inside (``enabled``), as training runs it."""
+    chunk = randlanet.CHUNK_ELEMENTS
+    if enabled:
+        randlanet.CHUNK_ELEMENTS = 1 << 62
+    try:
+        yield
+    finally:
+        randlanet.CHUNK_ELEMENTS = chunk
+
+
 def bench_inference(
     pred: Predictor, cloud: np.ndarray, repeats: int, threads: int, one_pass: bool = False
 ) -> dict:
     torch.set_num_threads(threads)
-    chunk = randlanet.CHUNK_ELEMENTS
-    if one_pass:
-        randlanet.CHUNK_ELEMENTS = 1 << 62  # every LFA in a single chunk
-    try:
+    with _one_pass(one_pass):
         row = _time_inference(pred, cloud, repeats, threads)
-    finally:
-        randlanet.CHUNK_ELEMENTS = chunk
     return {**row, "chunked": not one_pass and not pred.compiled}
 
 
@@ -119,13 +128,9 @@ def forward_gflop(pred: Predictor, cloud: np.ndarray) -> float:
     from torch.utils.flop_counter import FlopCounterMode
 
     levels = collate([levels_for(cloud, pred.config.model, rng=np.random.default_rng(0))])
-    chunk = randlanet.CHUNK_ELEMENTS
-    randlanet.CHUNK_ELEMENTS = 1 << 62  # chunks do the same work; one pass counts it once
-    try:
-        with torch.no_grad(), FlopCounterMode(display=False) as counter:
-            pred.net.score(pred.net.features(levels)[0])
-    finally:
-        randlanet.CHUNK_ELEMENTS = chunk
+    # chunks do the same work as one pass; one pass counts it once
+    with _one_pass(), torch.no_grad(), FlopCounterMode(display=False) as counter:
+        pred.net.score(pred.net.features(levels)[0])
     return counter.get_total_flops() / 1e9
 
 

@@ -35,8 +35,13 @@ import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from scate_model.config import METHODS, TrainConfig, load_train_config
+
+if TYPE_CHECKING:
+    from scate_model.checkpoint import Checkpoint
+    from scate_model.data import TrainingData
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -70,20 +75,37 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _run_dir(work: Path, restarts: int, seed: int) -> Path:
+    """Where seed ``seed``'s run goes: ``work`` itself for one run, else ``work/seed<S>``."""
+    return work if restarts == 1 else work / f"seed{seed}"
+
+
+def _train_run(
+    config: TrainConfig, data: TrainingData, run_dir: Path, device: str, progress: bool
+) -> Checkpoint:
+    """:func:`scate_model.train.train` of ``config`` with the generator seeded by its seed,
+    into ``run_dir`` (resumed, or only reloaded when it has finished)."""
+    import torch
+
+    from scate_model.train import train
+
+    generator = torch.Generator().manual_seed(config.seed)
+    return train(
+        config, data, generator=generator, out_dir=run_dir, device=device, progress=progress
+    )
+
+
 def _train_seed(
     data_dir: str, config: TrainConfig, run_dir: Path, device: str, threads: int
 ) -> None:
-    """Train ``config`` (its seed) into ``run_dir`` on ``threads`` torch threads: one
-    ``--jobs`` worker process (resumes as :func:`scate_model.train.train` does)."""
+    """One ``--jobs`` worker process: :func:`_train_run` on ``threads`` torch threads."""
     import torch
 
     from scate_model.data import TrainingData
-    from scate_model.train import train
 
     torch.set_num_threads(threads)
     data = TrainingData(data_dir, config.regression_target)
-    generator = torch.Generator().manual_seed(config.seed)
-    train(config, data, generator=generator, out_dir=run_dir, device=device, progress=False)
+    _train_run(config, data, run_dir, device, progress=False)
 
 
 def _train_in_processes(
@@ -102,7 +124,7 @@ def _train_in_processes(
                 _train_seed,
                 args.data,
                 config.replace(seed=s),
-                work / f"seed{s}",
+                _run_dir(work, args.restarts, s),
                 args.device,
                 per_job,
             )
@@ -119,7 +141,6 @@ def main(argv: list[str] | None = None) -> int:
     from scate_gym.collect.dataset import DatasetError
     from scate_model.checkpoint import CheckpointError
     from scate_model.data import DataError, TrainingData
-    from scate_model.train import train
 
     out = Path(args.out)
     if out.suffix != ".pt":
@@ -157,18 +178,11 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if parallel:
             _train_in_processes(args, config, work, args.threads or torch.get_num_threads())
-        # with --jobs every seed has finished: train() then only reloads its run
+        # with --jobs every seed has finished: _train_run then only reloads its run
         for seed in range(config.seed, config.seed + args.restarts):
-            run_config = config.replace(seed=seed)
-            run_dir = work if args.restarts == 1 else work / f"seed{seed}"
-            checkpoint = train(
-                run_config,
-                data,
-                generator=torch.Generator().manual_seed(seed),
-                out_dir=run_dir,
-                device=args.device,
-                progress=not args.quiet and not parallel,
-            )
+            run_dir = _run_dir(work, args.restarts, seed)
+            progress = not args.quiet and not parallel
+            checkpoint = _train_run(config.replace(seed=seed), data, run_dir, args.device, progress)
             runs.append((seed, run_dir, checkpoint))
     except (CheckpointError, DataError) as exc:
         print(f"scate-train: {exc}", file=sys.stderr)
