@@ -2,12 +2,25 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
+import pytest
 
 from scate_gym.semantics import SemanticClass
 from scate_gym.terrain import Obstacle, Pose2D, Terrain
 
 CELL_M = 0.1
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Under pytest-xdist (``-n``, set in pyproject.toml), each worker's torch gets its share
+    of the cores, so that workers running torch side by side do not oversubscribe them."""
+    workers = os.environ.get("PYTEST_XDIST_WORKER_COUNT")
+    if workers:
+        import torch
+
+        torch.set_num_threads(max(1, (os.cpu_count() or 1) // int(workers)))
 
 
 def make_terrain(
