@@ -14,8 +14,9 @@ CELL_M = 0.1
 
 
 def pytest_configure(config: pytest.Config) -> None:
-    """Under pytest-xdist (``-n``, set in pyproject.toml), each worker's torch gets its share
-    of the cores, so that workers running torch side by side do not oversubscribe them."""
+    """Under pytest-xdist (``pytest -n auto``, the README's test command), each worker's torch
+    gets its share of the cores, so that workers running torch side by side do not
+    oversubscribe them."""
     workers = os.environ.get("PYTEST_XDIST_WORKER_COUNT")
     if workers:
         import torch
