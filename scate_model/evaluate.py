@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import csv
 import io
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -233,9 +234,34 @@ def evaluate(
     return result, pred
 
 
+def row_labels(results: list[EvalResult]) -> list[str]:
+    """One row name per result: its method, or ``method (checkpoint)`` where more than one
+    result has the same vehicle and method (seeds or recipes of one method side by side), so
+    that no row of the Markdown tables stands for two checkpoints."""
+    count = Counter((r.vehicle, r.method) for r in results)
+    return [
+        f"{r.method} ({r.checkpoint})" if count[(r.vehicle, r.method)] > 1 else r.method
+        for r in results
+    ]
+
+
+def figure_names(results: list[EvalResult]) -> list[str]:
+    """One PNG file name per result: ``<vehicle>_<method>.png``, with ``_2``, ``_3``, ... on the
+    second and later results of the same vehicle and method (in the order given), so that no
+    figure overwrites another."""
+    seen: Counter[tuple[str, str]] = Counter()
+    names = []
+    for r in results:
+        seen[(r.vehicle, r.method)] += 1
+        n = seen[(r.vehicle, r.method)]
+        names.append(f"{r.vehicle}_{r.method}" + (f"_{n}" if n > 1 else "") + ".png")
+    return names
+
+
 def write_table(results: list[EvalResult], out_dir: str | Path, command: str = "") -> None:
-    """Table I as ``table_I.md`` and ``table_I.csv`` (one row per method x vehicle, with
-    per-class TPRs and the regression figures)."""
+    """Table I as ``table_I.md`` and ``table_I.csv`` (one row per checkpoint, with per-class
+    TPRs and the regression figures; in the Markdown summary one row per method, or per
+    checkpoint where a vehicle has several of one method, see :func:`row_labels`)."""
     out = Path(out_dir)
     classes = [c.name for c in (*POSITIVE_CLASSES, *NEGATIVE_CLASSES)]
     buf = io.StringIO()
@@ -254,13 +280,14 @@ def write_table(results: list[EvalResult], out_dir: str | Path, command: str = "
         writer.writerow(row)
     atomic_write_bytes(out / "table_I.csv", buf.getvalue().encode())
     vehicles = list(dict.fromkeys(r.vehicle for r in results))
-    methods = list(dict.fromkeys(r.method for r in results))
+    labels = row_labels(results)
+    methods = list(dict.fromkeys(labels))
     lines = ["# Table I: traversability classification on the eval scene", ""]
     if command:
         lines += ["Made by:", "", f"    {command}", ""]
     lines += ["| method | " + " | ".join(f"{v} AUROC | {v} mean TPR" for v in vehicles) + " |"]
     lines += ["| --- |" + " --- | --- |" * len(vehicles)]
-    by = {(r.vehicle, r.method): r for r in results}
+    by = {(r.vehicle, label): r for r, label in zip(results, labels, strict=True)}
     for m in methods:
         cells = []
         for v in vehicles:
@@ -282,17 +309,17 @@ def write_table(results: list[EvalResult], out_dir: str | Path, command: str = "
         + " | class mean |"
     ]
     lines += ["| --- | --- | --- | --- |" + " --- |" * len(classes) + " --- |"]
-    for r in results:
+    for r, label in zip(results, labels, strict=True):
         cells = [f"{r.tpr_traversable:.3f}", f"{r.tpr_non_traversable:.3f}"]
         cells += [f"{r.tpr[c]:.3f}" if c in r.tpr else "" for c in classes]
         cells += [f"{r.mean_class_tpr:.3f}"]
-        lines.append(f"| {r.vehicle} | {r.method} | " + " | ".join(cells) + " |")
+        lines.append(f"| {r.vehicle} | {label} | " + " | ".join(cells) + " |")
     lines += ["", "Regression on the eval scene's positives (force / static wheel load):", ""]
     lines += ["| vehicle | method | pairs | NLL | MAE (x static load) | 1-sigma coverage |"]
     lines += ["| --- | --- | --- | --- | --- | --- |"]
-    for r in results:
+    for r, label in zip(results, labels, strict=True):
         lines.append(
-            f"| {r.vehicle} | {r.method} | {r.reg_pairs} | {r.reg_nll:.3f} | "
+            f"| {r.vehicle} | {label} | {r.reg_pairs} | {r.reg_nll:.3f} | "
             f"{r.reg_mae_rel:.3f} | {r.reg_coverage_1sigma:.3f} |"
         )
     atomic_write_bytes(out / "table_I.md", ("\n".join(lines) + "\n").encode())

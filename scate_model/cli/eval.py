@@ -5,7 +5,9 @@
 Each checkpoint is evaluated on the ``--data`` folder collected by its own vehicle (matched by
 the vehicle name in the dataset manifest). Writes ``table_I.md``, ``table_I.csv``,
 ``results.json`` and one ``<vehicle>_<method>.png`` per checkpoint (eval cloud coloured by the
-classification and by the predicted force, the paper's fig. 6 (b) and (c)).
+classification and by the predicted force, the paper's fig. 6 (b) and (c)). Several checkpoints
+of one vehicle and method (seeds, recipes) each get their own row, named by the checkpoint, and
+their own figure (``_2``, ``_3``, ... in the order given).
 """
 
 from __future__ import annotations
@@ -39,7 +41,7 @@ def main(argv: list[str] | None = None) -> int:
     from scate_gym.collect.dataset import DatasetError, atomic_write_bytes
     from scate_model.checkpoint import CheckpointError
     from scate_model.data import DataError, TrainingData
-    from scate_model.evaluate import evaluate, plot_cloud, write_table
+    from scate_model.evaluate import evaluate, figure_names, plot_cloud, write_table
     from scate_model.predictor import Predictor
 
     if args.threads:
@@ -76,9 +78,8 @@ def main(argv: list[str] | None = None) -> int:
             f"  1-sigma coverage {result.reg_coverage_1sigma:.3f}"
         )
         if not args.no_figures:
-            plot_cloud(
-                cloud, out / f"{pred.vehicle}_{pred.method}.png", f"{pred.method} on {pred.vehicle}"
-            )
+            name = figure_names(results)[-1]  # _2, _3, ... for a repeated vehicle and method
+            plot_cloud(cloud, out / name, f"{pred.method} on {pred.vehicle} ({path})")
     command = "scate-eval " + " ".join(shlex.quote(a) for a in (argv or sys.argv[1:]))
     write_table(results, out, command=command)
     payload = {"command": command, "results": [asdict(r) for r in results]}

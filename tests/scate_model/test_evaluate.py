@@ -1,12 +1,23 @@
-"""Table I's rates: the paper's two-class mean TPR and the per-class diagnostic."""
+"""Table I's rates (the paper's two-class mean TPR, the per-class diagnostic) and its tables."""
 
 from __future__ import annotations
+
+import csv
+import io
 
 import numpy as np
 import pytest
 
 from scate_gym.semantics import SemanticClass
-from scate_model.evaluate import NEGATIVE_CLASSES, POSITIVE_CLASSES, classification_rates
+from scate_model.evaluate import (
+    NEGATIVE_CLASSES,
+    POSITIVE_CLASSES,
+    EvalResult,
+    classification_rates,
+    figure_names,
+    row_labels,
+    write_table,
+)
 
 TERRAIN = [int(c) for c in POSITIVE_CLASSES]
 OBSTACLES = [int(c) for c in NEGATIVE_CLASSES]
@@ -48,3 +59,57 @@ def test_rates_pool_points_not_classes() -> None:
 def test_rates_need_both_classes() -> None:
     with pytest.raises(ValueError, match="0 obstacle points"):
         classification_rates(np.ones(3), np.full(3, int(SemanticClass.GROUND)))
+
+
+def _result(method: str, vehicle: str, auroc: float, checkpoint: str) -> EvalResult:
+    return EvalResult(
+        method=method,
+        vehicle=vehicle,
+        auroc=auroc,
+        mean_tpr=0.9,
+        tpr_traversable=0.9,
+        tpr_non_traversable=0.9,
+        mean_class_tpr=0.9,
+        tpr={"GROUND": 0.9},
+        points={"GROUND": 10},
+        reg_pairs=1,
+        reg_nll=0.0,
+        reg_mae_rel=0.1,
+        reg_coverage_1sigma=0.7,
+        checkpoint=checkpoint,
+    )
+
+
+def test_two_checkpoints_of_one_method_keep_their_own_rows_and_figures(tmp_path) -> None:
+    """Two seeds of suv ScaTE side by side: neither row of table_I.md nor either figure may
+    stand for the other (the Markdown summary once kept only the last of them)."""
+    results = [
+        _result("scate", "suv", 0.9111, "a/seed0.pt"),
+        _result("scate", "suv", 0.9222, "b/seed1.pt"),
+        _result("nnpu", "suv", 0.9333, "c/nnpu.pt"),
+        _result("scate", "compact_car", 0.9444, "d/scate.pt"),
+    ]
+    assert row_labels(results) == [
+        "scate (a/seed0.pt)",
+        "scate (b/seed1.pt)",
+        "nnpu",
+        "scate",
+    ]
+    assert figure_names(results) == [
+        "suv_scate.png",
+        "suv_scate_2.png",
+        "suv_nnpu.png",
+        "compact_car_scate.png",
+    ]
+    write_table(results, tmp_path)
+    md = (tmp_path / "table_I.md").read_text()
+    for auroc in ("0.9111", "0.9222", "0.9333", "0.9444"):
+        assert auroc in md
+    assert "| scate (a/seed0.pt) |" in md and "| suv | scate (b/seed1.pt) |" in md
+    rows = list(csv.DictReader(io.StringIO((tmp_path / "table_I.csv").read_text())))
+    assert [r["checkpoint"] for r in rows] == [
+        "a/seed0.pt",
+        "b/seed1.pt",
+        "c/nnpu.pt",
+        "d/scate.pt",
+    ]
