@@ -281,19 +281,18 @@ def write_table(results: list[EvalResult], out_dir: str | Path, command: str = "
     atomic_write_bytes(out / "table_I.csv", buf.getvalue().encode())
     vehicles = list(dict.fromkeys(r.vehicle for r in results))
     labels = row_labels(results)
-    methods = list(dict.fromkeys(labels))
     lines = ["# Table I: traversability classification on the eval scene", ""]
     if command:
         lines += ["Made by:", "", f"    {command}", ""]
     lines += ["| method | " + " | ".join(f"{v} AUROC | {v} mean TPR" for v in vehicles) + " |"]
     lines += ["| --- |" + " --- | --- |" * len(vehicles)]
     by = {(r.vehicle, label): r for r, label in zip(results, labels, strict=True)}
-    for m in methods:
+    for label in dict.fromkeys(labels):
         cells = []
         for v in vehicles:
-            r = by.get((v, m))
+            r = by.get((v, label))
             cells += [f"{r.auroc:.4f}", f"{r.mean_tpr:.4f}"] if r else ["", ""]
-        lines.append(f"| {m} | " + " | ".join(cells) + " |")
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
     lines += [
         "",
         "Mean TPR is the paper's: the mean of the traversable rate (terrain points scored >= 0.5)",
