@@ -5,7 +5,7 @@
 
 e.g. ``python benchmarks/diag_bump_scores.py offroad_6x6 scenario_1 0 60``. Drives the
 ``scate`` navigator (shipped checkpoint, default settings unless ``--costmap`` gives
-:class:`~scate_model.costmap.CostMapConfig` fields as JSON or ``--contact-share`` sets the
+:class:`~scate_model.nav.costmap.CostMapConfig` fields as JSON or ``--contact-share`` sets the
 share of the vehicle's own contacts the threshold is calibrated on; ``none``: the paper's
 0.5) and, at the last perception step, labels every known cell of the map by the true class
 under its centre (terrain classes from the class map; a cell with an obstacle point of the
@@ -26,7 +26,7 @@ import torch
 
 import scate_gym  # noqa: F401 - registers the env
 from scate_gym.semantics import OBSTACLE_CLASSES, SemanticClass
-from scate_model.agents import SMPPIAgent
+from scate_model.nav.agents import SMPPIAgent
 
 
 def main(argv: list[str]) -> int:

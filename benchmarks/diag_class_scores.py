@@ -20,9 +20,9 @@ import torch
 
 from scate_gym.semantics import SemanticClass
 from scate_gym.terrain import Terrain, generate, load_scene
-from scate_model.data import TrainingData
-from scate_model.evaluate import NEGATIVE_CLASSES, POSITIVE_CLASSES, evaluate
-from scate_model.predictor import Predictor
+from scate_model.learn.data import TrainingData
+from scate_model.learn.evaluate import NEGATIVE_CLASSES, POSITIVE_CLASSES, evaluate
+from scate_model.learn.predictor import Predictor
 
 
 def balanced_accuracy(

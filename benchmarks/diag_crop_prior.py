@@ -15,10 +15,10 @@ import sys
 
 import numpy as np
 
-from scate_model.config import TrainConfig, load_train_config
-from scate_model.data import TrainingData
-from scate_model.evaluate import POSITIVE_CLASSES
-from scate_model.train import draw_crops
+from scate_model.learn.config import TrainConfig, load_train_config
+from scate_model.learn.data import TrainingData
+from scate_model.learn.evaluate import POSITIVE_CLASSES
+from scate_model.learn.train import draw_crops
 
 
 def crop_shares(data: TrainingData, config: TrainConfig, batches: int, seed: int = 0):

@@ -19,7 +19,7 @@ import numpy as np
 
 from scate_gym.collect.dataset import PUDataset
 from scate_gym.semantics import SemanticClass
-from scate_model.evaluate import NEGATIVE_CLASSES
+from scate_model.learn.evaluate import NEGATIVE_CLASSES
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from diag_class_scores import height_above_ground, scene_terrain

@@ -3,9 +3,9 @@
     python benchmarks/diag_midpoint_rules.py CKPT TRAIN_DATA DATA [--tiles 8] [--threads 1]
 
 Each rule picks a threshold ``t`` on the checkpoint's current score without reading a label:
-the score 0.5 itself; Otsu's threshold (``scate_model.calibrate.otsu_threshold``) of the
+the score 0.5 itself; Otsu's threshold (``scate_model.learn.calibrate.otsu_threshold``) of the
 scores, or of their logit, of every point of ``--tiles`` whole tiles of ``TRAIN_DATA`` (the
-tiles :func:`scate_model.calibrate.sample_tiles` draws, as ``score_midpoint = "otsu"`` uses);
+tiles :func:`scate_model.learn.calibrate.sample_tiles` draws, as ``score_midpoint = "otsu"`` uses);
 and the 1, 2, 5 and 10 % quantiles of the training positives' scores (the checkpoint's
 ``positive_score_quantiles``). For each it prints ``t`` and the paper's mean TPR on ``DATA``
 (an eval or val dataset) at ``t``, then the best single threshold on ``DATA``, which reads the
@@ -21,10 +21,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from scate_model.calibrate import otsu_threshold, sampled_tile_scores
-from scate_model.data import TrainingData
-from scate_model.evaluate import evaluate
-from scate_model.predictor import Predictor
+from scate_model.learn.calibrate import otsu_threshold, sampled_tile_scores
+from scate_model.learn.data import TrainingData
+from scate_model.learn.evaluate import evaluate
+from scate_model.learn.predictor import Predictor
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from diag_class_scores import balanced_accuracy

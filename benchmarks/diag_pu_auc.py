@@ -3,7 +3,7 @@
     python benchmarks/diag_pu_auc.py DATA TILES CKPT [CKPT ...]
 
 For each checkpoint, ``TILES`` tiles of the training dataset ``DATA`` (drawn with seed 0 among
-those with positives, as ``scate_model.calibrate`` draws them) are run through the network
+those with positives, as ``scate_model.learn.calibrate`` draws them) are run through the network
 whole, and on their core points it prints
 
 - ``pu_auc``: AUROC of the normal score between the positives (wheel contacts) and the
@@ -24,11 +24,11 @@ import sys
 import numpy as np
 import torch
 
-from scate_model.calibrate import sample_tiles, tile_scores
-from scate_model.checkpoint import load_checkpoint
-from scate_model.data import TrainingData
-from scate_model.evaluate import NEGATIVE_CLASSES, POSITIVE_CLASSES, auroc
-from scate_model.predictor import Predictor
+from scate_model.learn.calibrate import sample_tiles, tile_scores
+from scate_model.learn.checkpoint import load_checkpoint
+from scate_model.learn.data import TrainingData
+from scate_model.learn.evaluate import NEGATIVE_CLASSES, POSITIVE_CLASSES, auroc
+from scate_model.learn.predictor import Predictor
 
 
 def main(argv: list[str]) -> int:

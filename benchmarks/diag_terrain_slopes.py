@@ -21,9 +21,9 @@ import numpy as np
 import torch
 
 from scate_gym.semantics import SemanticClass
-from scate_model.data import TrainingData
-from scate_model.evaluate import POSITIVE_CLASSES, evaluate
-from scate_model.predictor import Predictor
+from scate_model.learn.data import TrainingData
+from scate_model.learn.evaluate import POSITIVE_CLASSES, evaluate
+from scate_model.learn.predictor import Predictor
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from diag_class_scores import scene_terrain

@@ -3,7 +3,7 @@
     python benchmarks/diag_thresholds.py CKPT EVAL_DATA [SHARE ...]
 
 For each share ``s`` (default 0.95 0.9 0.8): the threshold (the score that a share ``s`` of
-the training positives reach, from the checkpoint's stored quantiles, ``scate_model.calibrate``)
+the training positives reach, from the checkpoint's stored quantiles, ``scate_model.learn.calibrate``)
 and, on every core point of the eval dataset as ``scate-eval`` scores it, the fraction of
 terrain points at or above it and of obstacle points below it.
 """
@@ -16,10 +16,10 @@ import sys
 import numpy as np
 import torch
 
-from scate_model.checkpoint import load_checkpoint
-from scate_model.data import TrainingData
-from scate_model.evaluate import NEGATIVE_CLASSES, POSITIVE_CLASSES, evaluate
-from scate_model.predictor import Predictor
+from scate_model.learn.checkpoint import load_checkpoint
+from scate_model.learn.data import TrainingData
+from scate_model.learn.evaluate import NEGATIVE_CLASSES, POSITIVE_CLASSES, evaluate
+from scate_model.learn.predictor import Predictor
 
 
 def main(argv: list[str]) -> int:

@@ -3,7 +3,7 @@
 Reads ``scate-eval`` output folders (their ``results.json``) and prints one Markdown row per
 evaluated checkpoint: vehicle, method, seed, training data (the first 8 hex digits of the
 manifest hash the checkpoint stores), steps, final objective (what ``scate-train
---restarts`` minimises, :func:`scate_model.train.final_objective`; ScaTE only), AUROC, mean TPR
+--restarts`` minimises, :func:`scate_model.learn.train.final_objective`; ScaTE only), AUROC, mean TPR
 and its two rates. With ``--json FILE`` the rows are also written as JSON. ``--summary`` adds
 a table of every (vehicle, method) over its seeds: the mean, smallest and largest AUROC and
 mean TPR, and, per vehicle, whether the means are in the paper's order (ScaTE > nnPU > both
@@ -28,8 +28,8 @@ import sys
 from pathlib import Path
 
 from scate_gym.collect.dataset import atomic_write_bytes
-from scate_model.checkpoint import load_checkpoint
-from scate_model.train import final_objective
+from scate_model.learn.checkpoint import load_checkpoint
+from scate_model.learn.train import final_objective
 
 
 def weights_hash(state: dict) -> str:

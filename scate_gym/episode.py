@@ -3,7 +3,7 @@
 An *agent* is any object with ``reset()`` and ``act(obs, info) -> action`` (``(2,)`` in
 [-1, 1]); :func:`load_agent` builds one from ``"module:Class"`` so that ``scate-drive --agent``
 and the benchmark runner (:mod:`scate_gym.bench`) take agents from any package without this one
-importing it. An agent with a ``terrain`` attribute (``scate_model.agents.OracleAgent``) is
+importing it. An agent with a ``terrain`` attribute (``scate_model.nav.agents.OracleAgent``) is
 given the episode's true terrain after every reset.
 """
 
@@ -117,7 +117,7 @@ def run_episode_log(
             episode (its outcome then stays ``running``).
         options: ``env.reset`` options (``{"terrain_seed": k}`` for a ``random`` scene).
 
-    An agent with a ``terrain`` attribute (``scate_model.agents.OracleAgent``) is given the
+    An agent with a ``terrain`` attribute (``scate_model.nav.agents.OracleAgent``) is given the
     episode's true terrain (``env.unwrapped.terrain``) after every reset.
     """
     if max_steps is not None and max_steps < 1:

@@ -4,7 +4,7 @@ ScaTE learns each vehicle's *own* traversability, so a vehicle-blind ground trut
 terrain point traversable for every vehicle) counts a weak vehicle's correct refusals as
 misses. This module measures, with the same PyBullet world the benchmark drives in, how steep
 a planar ramp a vehicle climbs, so that an evaluation can mark the terrain beyond that limit
-(:mod:`scate_model.evaluate`'s vehicle-aware rates).
+(:mod:`scate_model.learn.evaluate`'s vehicle-aware rates).
 
 The trial (:func:`climb_trial`): a straight planar ramp of ``angle_deg`` in +x, its foot and
 crest rounded by a gaussian of 0.3 m as the scene slopes are (:mod:`scate_gym.terrain`), the

@@ -1,14 +1,14 @@
-"""ScaTE learning half: the traversability model, its baselines, cost maps, SMPPI and agents.
+"""ScaTE's learning and navigation stages, and the RL baselines (all need torch).
 
 Along the data path (ARCHITECTURE.md):
 
-- :mod:`scate_model.data`: training crops from a ``scate-collect`` dataset;
-  :mod:`scate_model.neighbours`: the KD-tree indices RandLA-Net needs;
-- :mod:`scate_model.randlanet`, :mod:`scate_model.model`: backbone and heads;
-  :mod:`scate_model.losses`: ScaTE's and the baselines' losses;
-- :mod:`scate_model.train` (``scate-train``), :mod:`scate_model.checkpoint`,
-  :mod:`scate_model.evaluate` (``scate-eval``), :mod:`scate_model.predictor` (inference);
-- :mod:`scate_model.costmap`, :mod:`scate_model.dynamics`, :mod:`scate_model.smppi`,
-  :mod:`scate_model.navcost`, :mod:`scate_model.agents`: navigation;
-- :mod:`scate_model.rl`: reinforcement-learning baselines (extra ``rl``).
+- :mod:`scate_model.learn`: the traversability model. Training crops from a ``scate-collect``
+  dataset (``data``), KD-tree neighbour indices (``neighbours``), the RandLA-Net backbone
+  (``randlanet``) and ScaTE heads (``model``), losses, training (``scate-train``),
+  checkpoints, calibration, evaluation (``scate-eval``, Table I) and the :class:`Predictor`
+  with its protocol (``predictor``).
+- :mod:`scate_model.nav`: navigation on a learned map. The 2.5D cost map (``costmap``),
+  cost-to-go, cost terms and profiles (``costs``), vehicle dynamics, Smooth MPPI (``smppi``),
+  the agents the benchmark drives (``agents``) and drive plots (``plots``).
+- :mod:`scate_model.rl`: reinforcement-learning baselines on stable-baselines3 (extra ``rl``).
 """

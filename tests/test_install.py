@@ -28,7 +28,7 @@ env.close()
 from scate_gym.bench.suite import load_suite, suite_names
 assert {"paper", "quick"} <= set(suite_names()), suite_names()
 assert len(load_suite("quick").jobs()) == 24
-from scate_model.shipped import default_checkpoint
+from scate_model.learn.shipped import default_checkpoint
 assert default_checkpoint("suv").is_file(), default_checkpoint("suv")
 from scate_model.rl.agent import DEFAULT_POLICY_ROOT
 shipped = DEFAULT_POLICY_ROOT / "rl_ppo" / "compact_car"

@@ -12,7 +12,7 @@ Run (with the package installed)::
   (``forward_s``), at 1 and at 2 torch threads; the target is 0.1 s in total (10 Hz). The
   ratio ``2 threads / 1 thread`` is the peer comparison made in the same run. The eager
   forward works through each LFA block in cache-sized chunks of points
-  (``scate_model.randlanet.CHUNK_ELEMENTS``); ``--one-pass`` also times it in one pass over
+  (``scate_model.learn.randlanet.CHUNK_ELEMENTS``); ``--one-pass`` also times it in one pass over
   the whole cloud (as training runs it, the layout before session 14), and
   ``chunked / one-pass`` at 2 threads is that peer ratio. With
   ``--compile`` the same is timed with the backbone under ``torch.compile``
@@ -54,12 +54,12 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import run_header, write_json_atomic
 
-from scate_model import randlanet
-from scate_model.config import TrainConfig, load_train_config
-from scate_model.data import TrainingData
-from scate_model.neighbours import collate, levels_for
-from scate_model.predictor import Predictor
-from scate_model.train import build_model, compute_losses, draw_crops, training_batch
+from scate_model.learn import randlanet
+from scate_model.learn.config import TrainConfig, load_train_config
+from scate_model.learn.data import TrainingData
+from scate_model.learn.neighbours import collate, levels_for
+from scate_model.learn.predictor import Predictor
+from scate_model.learn.train import build_model, compute_losses, draw_crops, training_batch
 
 
 def _cloud(data: TrainingData, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -200,7 +200,7 @@ def main(argv: list[str] | None = None) -> int:
     data = TrainingData(args.data, config.regression_target)
     load_before = os.getloadavg()
     net = build_model(config, data.num_wheels, seed=0)
-    from scate_model.checkpoint import Checkpoint
+    from scate_model.learn.checkpoint import Checkpoint
 
     meta = {
         "vehicle": data.manifest["vehicle"],

@@ -1,5 +1,5 @@
 """Planner speed: our Smooth MPPI against ``pytorch_mppi.SMPPI`` on the same dynamics and cost,
-and the perception-plus-control loop of :class:`scate_model.agents.SMPPIAgent` on the env.
+and the perception-plus-control loop of :class:`scate_model.nav.agents.SMPPIAgent` on the env.
 
 Run (with the package and ``pytorch-mppi`` installed)::
 
@@ -8,8 +8,8 @@ Run (with the package and ``pytorch-mppi`` installed)::
         [--scene scenario_1] [--lidar hdl32] [--head shipped|standin] [--json FILE]
 
 Per vehicle, one control command = sample ``K x T`` sequences, roll them out through
-:class:`~scate_model.dynamics.VehicleDynamics`, and price them with
-:class:`~scate_model.navcost.NavigationCost` (policy ``scate``: Uncertainty from the map, the
+:class:`~scate_model.nav.dynamics.VehicleDynamics`, and price them with
+:class:`~scate_model.nav.costs.NavigationCost` (policy ``scate``: Uncertainty from the map, the
 wheel-force head evaluated **once** for all ``K x T x W`` wheel contacts with each rollout's
 speed and heading over the cached cell features, goal terms). The head's first layer is split
 (``W [x; s] = W_x x + W_s s``): its feature half runs once per map cell the rollouts touch,
@@ -20,7 +20,7 @@ per wheel with 32 hidden units); ``--head standin`` a wider stand-in with a rand
 std), evaluated the same way. The map (64 m, 0.25 m cells) is filled from a synthetic rough
 terrain scan through the head's own encoder.
 
-- ``ours``: :class:`scate_model.smppi.SMPPI`.
+- ``ours``: :class:`scate_model.nav.smppi.SMPPI`.
 - ``pytorch_mppi``: ``pytorch_mppi.SMPPI`` with the same dynamics, the same cost (as its
   ``terminal_state_cost`` over the whole trajectory, so the head also runs once per command),
   the same noise, bounds, temperature and smoothness weight; its noise is drawn from a
@@ -56,13 +56,13 @@ from _common import run_header, write_json_atomic
 import scate_gym
 from scate_gym.lidar import LIDAR_PRESETS
 from scate_gym.vehicle import load_vehicle
-from scate_model.agents import SMPPIAgent
-from scate_model.costmap import CostMap
-from scate_model.dynamics import VehicleDynamics
-from scate_model.navcost import ForceStability, NavigationCost
-from scate_model.predictor import Predictor
-from scate_model.shipped import require_checkpoint
-from scate_model.smppi import SMPPI, SMPPIConfig
+from scate_model.learn.predictor import Predictor
+from scate_model.learn.shipped import require_checkpoint
+from scate_model.nav.agents import SMPPIAgent
+from scate_model.nav.costmap import CostMap
+from scate_model.nav.costs import ForceStability, NavigationCost
+from scate_model.nav.dynamics import VehicleDynamics
+from scate_model.nav.smppi import SMPPI, SMPPIConfig
 
 FEATURE_DIM = 48
 HIDDEN = 64
@@ -71,7 +71,7 @@ DEFAULT_VEHICLES = ("compact_car", "offroad_6x6")
 
 
 class MLPPredictor:
-    """Stand-in :class:`~scate_model.costmap.TraversabilityPredictor` with a realistic head.
+    """Stand-in :class:`~scate_model.nav.costmap.TraversabilityPredictor` with a realistic head.
 
     ``encode``: a fixed random two-layer MLP on (z, z^2, local offsets) -> ``d`` features and a
     sigmoid score. ``wheel_force``: one two-layer MLP per wheel on ``[feature, speed, cos
@@ -193,7 +193,7 @@ class TimedHead:
 
 
 def make_predictor(vehicle: str, head: str) -> Any:
-    """The shipped ``scate`` checkpoint's :class:`~scate_model.predictor.Predictor`
+    """The shipped ``scate`` checkpoint's :class:`~scate_model.learn.predictor.Predictor`
     (``head = "shipped"``) or the :class:`MLPPredictor` stand-in (``"standin"``)."""
     if head == "shipped":
         return Predictor.from_checkpoint(require_checkpoint(vehicle, "scate"), vehicle=vehicle)

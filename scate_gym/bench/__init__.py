@@ -9,7 +9,8 @@
 from __future__ import annotations
 
 from scate_gym.bench.runner import BenchError, RunReport, run_suite
-from scate_gym.bench.suite import METHODS, Job, MethodSpec, Suite, load_suite
+from scate_gym.bench.suite import Job, Suite, load_suite
+from scate_gym.methods import METHODS, MethodSpec
 
 __all__ = [
     "METHODS",

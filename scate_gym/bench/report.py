@@ -572,7 +572,7 @@ def suite_from_manifest(manifest: dict[str, Any], where: str = "suite.json") -> 
 
 def _toml_form(suite: dict[str, Any]) -> dict[str, Any]:
     """The suite dict of a manifest back in the form of a suite file (for :func:`parse_suite`)."""
-    from scate_gym.bench.suite import METHODS
+    from scate_gym.methods import METHODS
 
     agents = {
         name: {"agent": m["agent"], "kwargs": m["kwargs"], "description": m["description"]}

@@ -30,8 +30,8 @@ sampling); a random terrain runs the first ``random_seeds`` of them (all by defa
 ``random_scenes`` terrains. A ``random`` scene ``k`` is terrain ``test_seeds[0] + k`` of
 ``terrains/random.toml`` (``split = "test"``), never one the RL baselines trained on.
 
-Methods are names in :data:`METHODS` (the built-in navigators, taken by import string so this
-module never imports torch) or tables of the suite's own ``[agents]``.
+Methods are names in :data:`scate_gym.methods.METHODS` (the built-in navigators, taken by import
+string so this module never imports torch) or tables of the suite's own ``[agents]``.
 """
 
 from __future__ import annotations
@@ -40,20 +40,19 @@ import dataclasses
 import hashlib
 import json
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from scate_gym.config import load_toml
 from scate_gym.env import EnvConfig
+from scate_gym.methods import METHODS, MethodSpec
 from scate_gym.terrain_spec import load_scene
 from scate_gym.vehicle import load_vehicle
 
 __all__ = [
-    "METHODS",
     "SUITES_DIR",
     "Job",
-    "MethodSpec",
     "Suite",
     "load_suite",
     "parse_suite",
@@ -76,71 +75,6 @@ the wheel as ``scate_gym/suites``."""
 
 RANDOM_SCENE = "random"
 
-
-@dataclass(frozen=True)
-class MethodSpec:
-    """How to build a method's agent: ``load_agent(agent, vehicle, seed=..., **kwargs)``."""
-
-    agent: str
-    """Import string ``"module:Class"``; ``Class.for_vehicle(vehicle, **kwargs)`` if it has
-    that factory (see :func:`scate_gym.episode.load_agent`)."""
-    kwargs: Mapping[str, Any] = field(default_factory=dict)
-    description: str = ""
-
-    def as_dict(self) -> dict[str, Any]:
-        return {"agent": self.agent, "kwargs": dict(self.kwargs), "description": self.description}
-
-
-_SMPPI = "scate_model.agents:SMPPIAgent"
-METHODS: dict[str, MethodSpec] = {
-    "scate": MethodSpec(
-        _SMPPI, {"policy": "scate"}, "SMPPI on the learned ScaTE map, a1 = a2 = 0.5"
-    ),
-    "no_classification": MethodSpec(
-        _SMPPI, {"policy": "no_classification"}, "ScaTE without the Uncertainty term (a1 = 0)"
-    ),
-    "no_regression": MethodSpec(
-        _SMPPI, {"policy": "no_regression"}, "ScaTE without the Stabilizing term (a2 = 0)"
-    ),
-    "wheel_impact": MethodSpec(
-        _SMPPI,
-        {"policy": "wheel_impact"},
-        "Stabilizing = sum of the expected wheel impacts",
-    ),
-    "svdd": MethodSpec(
-        _SMPPI,
-        {"policy": "scate", "model": "svdd"},
-        "ScaTE cost on the Deep-SVDD checkpoint (its classifier and heads)",
-    ),
-    "soft_svdd": MethodSpec(
-        _SMPPI,
-        {"policy": "scate", "model": "soft_svdd"},
-        "ScaTE cost on the soft-boundary SVDD checkpoint",
-    ),
-    "nnpu": MethodSpec(
-        _SMPPI,
-        {"policy": "scate", "model": "nnpu"},
-        "ScaTE cost on the nnPU checkpoint (its classifier and heads)",
-    ),
-    "oracle": MethodSpec(
-        "scate_model.agents:OracleAgent", {}, "same map and SMPPI from the true classes/heights"
-    ),
-    "geometric": MethodSpec(
-        "scate_model.agents:GeometricAgent", {}, "slope/step/roughness of the LiDAR height map"
-    ),
-    "pure_pursuit": MethodSpec(
-        "scate_gym.agents:PurePursuitAgent", {}, "straight at the goal, no perception"
-    ),
-    "rl_ppo": MethodSpec(
-        "scate_model.rl.agent:RLAgent", {"method": "rl_ppo"}, "PPO on the BEV height grid"
-    ),
-    "rl_ppo_scate": MethodSpec(
-        "scate_model.rl.agent:RLAgent",
-        {"method": "rl_ppo_scate"},
-        "PPO on the BEV height grid plus the ScaTE cost channels",
-    ),
-}
-"""The built-in methods by name (the ``paper`` suite's rows)."""
 
 _SUITE_KEYS = (
     "name",
@@ -369,7 +303,10 @@ def _methods(raw: dict[str, Any], where: str) -> dict[str, MethodSpec]:
         same = base is not None and agent == base.agent
         merged = {**(base.kwargs if same else {}), **kwargs}
         description = str(table.get("description", base.description if same else ""))
-        out[name] = MethodSpec(agent, merged, description)
+        if same:
+            out[name] = dataclasses.replace(base, kwargs=merged, description=description)
+        else:
+            out[name] = MethodSpec(agent, merged, description)
     return out
 
 

@@ -6,7 +6,7 @@ Example::
     scate-drive --vehicle compact_car --scene scenario_1 --policy scate [--checkpoint PATH]
 
 Without ``--policy`` or ``--agent`` the driver is the perception-free pure pursuit to the goal.
-``--policy`` picks a navigator of :mod:`scate_model.agents` (Smooth MPPI on a cost map):
+``--policy`` picks a navigator of :mod:`scate_model.nav.agents` (Smooth MPPI on a cost map):
 ``scate``, ``no_classification``, ``no_regression``, ``wheel_impact`` (learned, from
 ``--checkpoint``, default the shipped ``scate_model/checkpoints/<vehicle>/scate.pt``),
 ``oracle`` (ground-truth classes and heights), ``geometric`` (slope and roughness of the LiDAR
@@ -34,6 +34,7 @@ from gymnasium.error import DependencyNotInstalled
 
 import scate_gym  # noqa: F401 - registers the environments
 from scate_gym.episode import load_agent, run_episode, run_episode_log
+from scate_gym.methods import METHODS, checkpoint_methods, get_method
 from scate_gym.metrics import bump_fraction, summarize
 from scate_gym.recording import require_rerun
 from scate_gym.semantics import SemanticClass
@@ -49,12 +50,12 @@ __all__ = [
     "run_episode_log",
 ]
 
-LEARNED_POLICIES: tuple[str, ...] = ("scate", "no_classification", "no_regression", "wheel_impact")
-"""Policies of :class:`scate_model.agents.SMPPIAgent` (``scate_model.navcost.POLICIES``); all
-use a ``scate`` checkpoint."""
+LEARNED_POLICIES: tuple[str, ...] = checkpoint_methods("scate")
+"""The methods of :data:`scate_gym.methods.METHODS` that read the shipped ``scate`` checkpoint
+(ScaTE and its ablations): ``--checkpoint`` and ``--contact-share`` apply to them."""
 
-POLICIES: tuple[str, ...] = (*LEARNED_POLICIES, "oracle", "geometric", "pure_pursuit")
-"""What ``--policy`` accepts."""
+POLICIES: tuple[str, ...] = tuple(METHODS)
+"""What ``--policy`` accepts: every registered method."""
 
 DEFAULT_AGENT = "scate_gym.agents:PurePursuitAgent"
 """The driver without ``--agent`` or ``--policy`` (``--policy pure_pursuit``)."""
@@ -80,9 +81,9 @@ def make_policy_agent(
     Args:
         policy: one of :data:`POLICIES`.
         checkpoint: the learned policies' checkpoint (default: the shipped ``scate`` one of
-            ``vehicle``, :func:`scate_model.shipped.default_checkpoint`).
+            ``vehicle``, :func:`scate_model.learn.shipped.default_checkpoint`).
         seed: seed of the controller's generator.
-        smppi: fields of ``scate_model.smppi.SMPPIConfig`` (e.g. ``num_samples``, ``horizon``).
+        smppi: fields of ``scate_model.nav.smppi.SMPPIConfig`` (e.g. ``num_samples``, ``horizon``).
         contact_share: the learned policies' map threshold (``SMPPIAgent``'s
             ``contact_share``: ``"auto"``, a share in (0, 1), or ``None`` for the paper's 0.5).
 
@@ -94,27 +95,27 @@ def make_policy_agent(
     """
     if policy not in POLICIES:
         raise ValueError(f"unknown policy {policy!r}; known: {', '.join(POLICIES)}")
-    if policy == "pure_pursuit":
-        return load_agent(DEFAULT_AGENT, vehicle)
-    try:
-        from scate_model import agents
-        from scate_model.shipped import require_checkpoint
-    except ImportError as exc:
-        raise ImportError(
-            f"--policy {policy}: cannot import scate_model ({exc}); {_MODEL_HINT}"
-        ) from exc
-    kwargs: dict[str, Any] = {"seed": seed}
-    if smppi:
+    spec = get_method(policy)
+    kwargs: dict[str, Any] = {"seed": seed, **spec.kwargs}
+    if spec.smppi and smppi:
         kwargs["smppi"] = dict(smppi)
-    if policy == "oracle":
-        return agents.OracleAgent(vehicle, **kwargs)
-    if policy == "geometric":
-        return agents.GeometricAgent(vehicle, **kwargs)
-    path = require_checkpoint(vehicle.name, "scate", checkpoint)
+    if spec.checkpoint is not None:
+        try:
+            from scate_model.learn.shipped import require_checkpoint
+        except ImportError as exc:
+            raise ImportError(
+                f"--policy {policy}: cannot import scate_model ({exc}); {_MODEL_HINT}"
+            ) from exc
+        kwargs["checkpoint"] = require_checkpoint(vehicle.name, spec.checkpoint, checkpoint)
+        kwargs["contact_share"] = contact_share
     try:
-        return agents.SMPPIAgent(vehicle, path, policy, contact_share=contact_share, **kwargs)
+        return load_agent(spec.agent, vehicle, **kwargs)
     except ImportError as exc:
         raise ImportError(f"--policy {policy}: {exc}; {_MODEL_HINT}") from exc
+    except ValueError as exc:
+        if "cannot load agent" in str(exc) and spec.agent.startswith("scate_model"):
+            raise ImportError(f"--policy {policy}: {exc}; {_MODEL_HINT}") from exc
+        raise
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -131,8 +132,9 @@ def _parser() -> argparse.ArgumentParser:
     driver.add_argument(
         "--policy",
         choices=POLICIES,
-        help="SMPPI navigator: scate, no_classification, no_regression, wheel_impact (learned), "
-        "oracle, geometric; or pure_pursuit (the default driver); writes a PNG",
+        help="a registered method (scate_gym.methods.METHODS): the SMPPI navigators scate, "
+        "no_classification, no_regression, wheel_impact, svdd, soft_svdd, nnpu (learned), "
+        "oracle, geometric; pure_pursuit (the default driver); rl_ppo, rl_ppo_scate; writes a PNG",
     )
     ap.add_argument(
         "--checkpoint",
@@ -170,17 +172,18 @@ def _parser() -> argparse.ArgumentParser:
 
 def _check_args(args: argparse.Namespace) -> str | None:
     """Why the options cannot work together (before anything is built), or ``None``."""
-    smppi = args.policy is not None and args.policy not in ("pure_pursuit",)
-    if args.checkpoint is not None and args.policy not in LEARNED_POLICIES:
-        return f"--checkpoint is for --policy {' / '.join(LEARNED_POLICIES)} only"
+    smppi = args.policy is not None and METHODS[args.policy].smppi
+    learned = args.policy is not None and METHODS[args.policy].checkpoint is not None
+    if args.checkpoint is not None and not learned:
+        return f"--checkpoint is for the learned methods only ({', '.join(_learned())})"
     for flag, value in (("--samples", args.samples), ("--horizon", args.horizon)):
         if value is not None and not smppi:
             return f"{flag} is for the SMPPI policies only (--policy scate, oracle, ...)"
         if value is not None and value < 1:
             return f"{flag} must be >= 1, got {value}"
     if args.contact_share is not None:
-        if args.policy not in LEARNED_POLICIES:
-            return f"--contact-share is for --policy {' / '.join(LEARNED_POLICIES)} only"
+        if not learned:
+            return f"--contact-share is for the learned methods only ({', '.join(_learned())})"
         if _contact_share(args.contact_share) is _BAD:
             return (
                 "--contact-share must be 'auto', 'none' or a number in (0, 1), got "
@@ -198,6 +201,10 @@ def _check_args(args: argparse.Namespace) -> str | None:
 
 
 _BAD = object()
+
+
+def _learned() -> tuple[str, ...]:
+    return tuple(name for name, spec in METHODS.items() if spec.checkpoint is not None)
 
 
 def _contact_share(text: str | None) -> Any:
@@ -253,7 +260,7 @@ def main(argv: list[str] | None = None) -> int:
     positions = np.asarray(log.positions_m)
     results = {**metrics.as_dict(), "bump_fraction": bump_fraction(terrain, positions)}
     driver = f"policy={args.policy}" if args.policy else f"agent={args.agent or DEFAULT_AGENT}"
-    if args.policy in LEARNED_POLICIES:
+    if args.policy is not None and METHODS[args.policy].checkpoint is not None:
         driver += f" checkpoint={getattr(agent, 'checkpoint', args.checkpoint)}"
         costmap = getattr(agent, "costmap", None)
         if costmap is not None:
@@ -272,7 +279,7 @@ def main(argv: list[str] | None = None) -> int:
         png = str(Path("outputs") / name)
     if png is not None:
         try:
-            from scate_model.plotting_nav import drive_png  # matplotlib only, no torch
+            from scate_model.nav.plots import drive_png  # matplotlib only, no torch
         except ImportError as exc:
             print(f"scate-drive: error: cannot write {png}: {exc}", file=sys.stderr)
             return 1

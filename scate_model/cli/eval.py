@@ -39,10 +39,10 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     from scate_gym.collect.dataset import DatasetError, atomic_write_bytes
-    from scate_model.checkpoint import CheckpointError
-    from scate_model.data import DataError, TrainingData
-    from scate_model.evaluate import evaluate, figure_names, plot_cloud, write_table
-    from scate_model.predictor import Predictor
+    from scate_model.learn.checkpoint import CheckpointError
+    from scate_model.learn.data import DataError, TrainingData
+    from scate_model.learn.evaluate import evaluate, figure_names, plot_cloud, write_table
+    from scate_model.learn.predictor import Predictor
 
     if args.threads:
         torch.set_num_threads(args.threads)

@@ -37,11 +37,11 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from scate_model.config import METHODS, TrainConfig, load_train_config
+from scate_model.learn.config import METHODS, TrainConfig, load_train_config
 
 if TYPE_CHECKING:
-    from scate_model.checkpoint import Checkpoint
-    from scate_model.data import TrainingData
+    from scate_model.learn.checkpoint import Checkpoint
+    from scate_model.learn.data import TrainingData
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -83,11 +83,11 @@ def _run_dir(work: Path, restarts: int, seed: int) -> Path:
 def _train_run(
     config: TrainConfig, data: TrainingData, run_dir: Path, device: str, progress: bool
 ) -> Checkpoint:
-    """:func:`scate_model.train.train` of ``config`` with the generator seeded by its seed,
+    """:func:`scate_model.learn.train.train` of ``config`` with the generator seeded by its seed,
     into ``run_dir`` (resumed, or only reloaded when it has finished)."""
     import torch
 
-    from scate_model.train import train
+    from scate_model.learn.train import train
 
     generator = torch.Generator().manual_seed(config.seed)
     return train(
@@ -101,7 +101,7 @@ def _train_seed(
     """One ``--jobs`` worker process: :func:`_train_run` on ``threads`` torch threads."""
     import torch
 
-    from scate_model.data import TrainingData
+    from scate_model.learn.data import TrainingData
 
     torch.set_num_threads(threads)
     data = TrainingData(data_dir, config.regression_target)
@@ -139,8 +139,8 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     from scate_gym.collect.dataset import DatasetError
-    from scate_model.checkpoint import CheckpointError
-    from scate_model.data import DataError, TrainingData
+    from scate_model.learn.checkpoint import CheckpointError
+    from scate_model.learn.data import DataError, TrainingData
 
     out = Path(args.out)
     if out.suffix != ".pt":
@@ -190,8 +190,8 @@ def main(argv: list[str] | None = None) -> int:
     model = work / "model.pt"
     if args.restarts > 1:
         from scate_gym.collect.dataset import atomic_write_bytes
-        from scate_model.checkpoint import save_checkpoint
-        from scate_model.train import final_objective
+        from scate_model.learn.checkpoint import save_checkpoint
+        from scate_model.learn.train import final_objective
 
         window = 50
         scores = [final_objective(run_dir / "losses.csv", window) for _, run_dir, _ in runs]

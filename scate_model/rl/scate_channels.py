@@ -13,8 +13,8 @@ what the SMPPI navigator plans on, from the vehicle's shipped ScaTE checkpoint:
   vehicle's current speed and heading, as a multiple of the static wheel load, mean over the
   wheels, divided by ``force_full_scale`` (clipped to [0, 1]); 0 where unseen.
 
-The channels come from a :class:`~scate_model.costmap.CostMap` (the same fusion as
-:class:`~scate_model.agents.SMPPIAgent`: the map keeps what it has seen, perception every
+The channels come from a :class:`~scate_model.nav.costmap.CostMap` (the same fusion as
+:class:`~scate_model.nav.agents.SMPPIAgent`: the map keeps what it has seen, perception every
 ``perception_every`` control steps, 2 Hz by default at the env's 10 Hz) read at the BEV cell
 centres. The BEV frame (:mod:`scate_gym.observations`) is the heading frame (x forward along the
 chassis yaw, y left) when ``BevConfig.level`` is set; without it, it is the chassis frame, which
@@ -37,7 +37,8 @@ import torch
 
 from scate_gym.observations import BevConfig, BevEncoder
 from scate_gym.vehicle import VehicleSpec
-from scate_model.costmap import CostMap, CostMapConfig, TraversabilityPredictor
+from scate_model.learn.protocol import TraversabilityPredictor
+from scate_model.nav.costmap import CostMap, CostMapConfig
 
 __all__ = ["CHANNELS", "ScateChannels", "scate_channels"]
 
@@ -53,7 +54,7 @@ class ScateChannels:
         vehicle: the vehicle whose model fills the map (must be the predictor's).
         predictor: a :class:`TraversabilityPredictor`; default: the shipped checkpoint of
             ``model`` for ``vehicle`` (``checkpoint`` overrides the path).
-        checkpoint: path of a ``scate_model.predictor.Predictor`` checkpoint.
+        checkpoint: path of a ``scate_model.learn.predictor.Predictor`` checkpoint.
         model: which shipped model (``scate``, ``svdd``, ``soft_svdd``, ``nnpu``).
         perception_every: control steps between map updates (>= 1).
         costmap: :class:`CostMapConfig` (or mapping) of the map; default 48 m at 0.25 m, which
@@ -84,8 +85,8 @@ class ScateChannels:
         if not (math.isfinite(force_full_scale) and force_full_scale > 0):
             raise ValueError(f"force_full_scale must be > 0, got {force_full_scale!r}")
         if predictor is None:
-            from scate_model.agents import load_predictor
-            from scate_model.shipped import require_checkpoint
+            from scate_model.learn.shipped import require_checkpoint
+            from scate_model.nav.agents import load_predictor
 
             path = require_checkpoint(vehicle.name, model, checkpoint)
             predictor = load_predictor(path, vehicle.name)
@@ -118,7 +119,7 @@ class ScateChannels:
         self.skipped_scans = 0
 
     def _perceive(self, obs: Mapping[str, np.ndarray], info: Mapping[str, Any]) -> None:
-        from scate_model.predictor import PredictionError
+        from scate_model.learn.predictor import PredictionError
 
         if "lidar_points_world" not in info:
             raise ValueError(

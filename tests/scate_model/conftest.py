@@ -12,7 +12,7 @@ import pytest
 from scate_gym.collect.dataset import SCHEMA_VERSION, write_manifest, write_tile
 from scate_gym.semantics import SemanticClass
 from scate_gym.vehicle import load_vehicle
-from scate_model.config import ModelConfig, TrainConfig
+from scate_model.learn.config import ModelConfig, TrainConfig
 
 TINY_MODEL = ModelConfig(widths=(8, 16, 32), k_neighbours=8, feature_dim=16, embed_dim=8)
 """Three levels, 8 neighbours: clouds need 8 * 4**3 = 512 points."""

@@ -19,10 +19,10 @@ from scate_gym.collect.pipeline import CollectConfig, collect
 from scate_gym.collect.runner import RunConfig
 from scate_model.cli import eval as eval_cli
 from scate_model.cli import train as train_cli
-from scate_model.data import TrainingData
-from scate_model.evaluate import evaluate
-from scate_model.predictor import Predictor
-from scate_model.train import train
+from scate_model.learn.data import TrainingData
+from scate_model.learn.evaluate import evaluate
+from scate_model.learn.predictor import Predictor
+from scate_model.learn.train import train
 from tests.scate_gym.collect.conftest import SMALL_SCENE
 from tests.scate_model.conftest import TINY_MODEL, tiny_config
 
@@ -92,8 +92,8 @@ def test_train_and_eval_commands(small_dataset: Path, tmp_path: Path, capsys) ->
 
 
 def test_train_restarts_keep_the_lowest_final_objective(small_dataset: Path, tmp_path: Path):
-    from scate_model.checkpoint import load_checkpoint
-    from scate_model.train import final_objective
+    from scate_model.learn.checkpoint import load_checkpoint
+    from scate_model.learn.train import final_objective
 
     config = tmp_path / "c.toml"
     config.write_text(
@@ -120,7 +120,7 @@ def test_train_jobs_train_the_seeds_in_processes_to_the_same_checkpoint(
     """``--jobs 2 --threads 2`` trains the two seeds in two one-thread processes; the kept
     checkpoint and the restart record equal those of ``--threads 1`` without ``--jobs``. A
     worker's error (run folders of another config) comes back as the CLI's error."""
-    from scate_model.checkpoint import load_checkpoint
+    from scate_model.learn.checkpoint import load_checkpoint
 
     config = tmp_path / "c.toml"
     config.write_text(
@@ -156,7 +156,7 @@ def test_train_jobs_train_the_seeds_in_processes_to_the_same_checkpoint(
 
 
 def test_final_objective_is_the_mean_cls_of_the_last_steps(tmp_path: Path) -> None:
-    from scate_model.train import final_objective
+    from scate_model.learn.train import final_objective
 
     path = tmp_path / "losses.csv"
     rows = ["step,total,reg,cls,svdd,ce,lr"] + [f"{i},0,0,{i},0,0,0.01" for i in range(60)]

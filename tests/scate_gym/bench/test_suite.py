@@ -6,7 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from scate_gym.bench.suite import METHODS, Job, load_suite, parse_suite, suite_names
+from scate_gym.bench.suite import Job, load_suite, parse_suite, suite_names
+from scate_gym.methods import METHODS
 
 BASE = {
     "name": "t",
