@@ -20,7 +20,6 @@ Engines (``LidarConfig.engine``) differ only in how they find what each ray hits
 
 from __future__ import annotations
 
-import math
 import weakref
 from dataclasses import dataclass
 from typing import Literal
@@ -29,6 +28,7 @@ import numpy as np
 
 from scate_gym.config import from_dict
 from scate_gym.raycast import HeightfieldScene
+from scate_gym.rotation import rpy_matrix
 from scate_gym.semantics import NO_HIT
 from scate_gym.terrain import Terrain
 from scate_gym.world import ENV_GROUP, World
@@ -139,24 +139,6 @@ class LidarScan:
     """(N,) int8 semantic class of what the ray hit; ``NO_HIT`` (-1) where no hit."""
 
 
-def _rpy_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    cr, sr, cp, sp, cy, sy = (
-        math.cos(roll),
-        math.sin(roll),
-        math.cos(pitch),
-        math.sin(pitch),
-        math.cos(yaw),
-        math.sin(yaw),
-    )
-    return np.array(
-        [
-            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr],
-        ]
-    )
-
-
 class Lidar:
     """Casts a :class:`LidarConfig` scan in a :class:`~scate_gym.world.World`."""
 
@@ -169,7 +151,7 @@ class Lidar:
             [np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], axis=-1
         ).reshape(-1, 3)
         """(N, 3) unit ray directions in the sensor frame."""
-        self._mount_rot = _rpy_matrix(*np.radians(config.mount_rpy_deg))
+        self._mount_rot = rpy_matrix(*np.radians(config.mount_rpy_deg))
         self._scene: tuple[weakref.ref[Terrain], HeightfieldScene, np.ndarray] | None = None
 
     def __getstate__(self) -> dict:

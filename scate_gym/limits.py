@@ -19,7 +19,6 @@ Frames: world x along the ramp (uphill), z up; heights in metres, angles in degr
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 import time
@@ -30,7 +29,8 @@ import numpy as np
 from scipy.ndimage import gaussian_filter
 
 from scate_gym import __version__
-from scate_gym.collect.dataset import atomic_write_bytes
+from scate_gym.io import atomic_write_json
+from scate_gym.provenance import run_header
 from scate_gym.semantics import SemanticClass
 from scate_gym.terrain import _SLOPE_ROUNDING_M, Pose2D, Terrain
 from scate_gym.vehicle import GRAVITY_MPS2, VehicleSpec, load_vehicle, vehicle_names
@@ -121,8 +121,10 @@ def climb_trial(
         angle_deg: ramp angle in (0, 80) [deg].
         rise_m: the chassis rise that counts as climbed [m] (the ramp rises 1 m more). The
             default 4 m measures the sustained limit: on ramps of 1.5 m rise the suv and the
-            6x6 climbed 4.7 and 3.0 deg above their drive-torque bound from rest, with 4 m
-            they stop within 0.6 deg of it (session 13, ``benchmarks/results/vehicles``).
+            6x6 climb 4.7 and 3.0 deg above their drive-torque bound from rest, with 4 m
+            they stop within 0.6 deg of it (``python -m scate_gym.limits --vehicle suv
+            offroad_6x6 --run-up-m 0 --rise-m 1.5`` against ``python -m scate_gym.limits``;
+            ``benchmarks/results/vehicles``).
         run_up_m: flat distance from the start (the chassis origin) to the ramp's foot [m];
             0 puts the vehicle's centre at the foot, its front wheels on the ramp.
         time_limit_s: simulated time allowed [s].
@@ -236,9 +238,13 @@ def main(argv: list[str] | None = None) -> int:
                 flush=True,
             )
     if args.json:
-        payload = {"command": ["python", "-m", "scate_gym.limits", *argv], "version": __version__}
-        payload["results"] = rows
-        atomic_write_bytes(args.json, (json.dumps(payload, indent=2) + "\n").encode())
+        payload = {
+            **run_header(argv),
+            "command": ["python", "-m", "scate_gym.limits", *argv],
+            "version": __version__,
+            "results": rows,
+        }
+        atomic_write_json(args.json, payload)
         print(f"wrote {args.json}")
     return 0
 

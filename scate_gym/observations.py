@@ -67,6 +67,7 @@ import numpy as np
 from gymnasium import spaces
 
 from scate_gym.config import from_dict
+from scate_gym.rotation import level_rotation
 
 __all__ = [
     "BEV_CHANNELS",
@@ -200,16 +201,6 @@ def make_bev_config(config: BevConfig | Mapping[str, Any] | None = None) -> BevC
     raise ValueError(f"bev config must be a BevConfig, a mapping or None, got {config!r}")
 
 
-def _level_rotation(roll: float, pitch: float) -> np.ndarray:
-    """``(3, 3)`` rotation from the chassis frame to the heading frame, ``Ry(pitch) @ Rx(roll)``
-    (PyBullet's intrinsic z-y-x Euler angles with the yaw left out)."""
-    cr, sr = math.cos(roll), math.sin(roll)
-    cp, sp = math.cos(pitch), math.sin(pitch)
-    rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
-    ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
-    return ry @ rx
-
-
 class BevEncoder:
     """Raw env observation -> ``{"bev": (C, H, W) uint8, "vector": (16,) float32}``.
 
@@ -320,7 +311,7 @@ class BevEncoder:
             if math.isfinite(roll) and math.isfinite(pitch):
                 # einsum, not a BLAS matmul (see OffRoadEnv._observe: spinning BLAS threads
                 # slow the next numba ray cast).
-                pts = np.einsum("nj,ij->ni", pts, _level_rotation(roll, pitch))
+                pts = np.einsum("nj,ij->ni", pts, level_rotation(roll, pitch))
         return pts
 
     def grid(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:

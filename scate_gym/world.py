@@ -23,6 +23,7 @@ import numpy as np
 import pybullet as p
 from pybullet_utils.bullet_client import BulletClient
 
+from scate_gym.rotation import quat_from_matrix
 from scate_gym.semantics import NO_HIT
 from scate_gym.terrain import Obstacle, Pose2D, Terrain
 from scate_gym.urdf import LINKS_PER_WHEEL, vehicle_urdf
@@ -408,7 +409,7 @@ class World:
         fwd /= np.linalg.norm(fwd)
         left = np.cross(normal, fwd)
         rot = np.column_stack([fwd, left, normal])
-        quat = _quat_from_matrix(rot)
+        quat = quat_from_matrix(rot)
         base = np.array([pose.x_m, pose.y_m, d]) + normal * (spec.chassis_center_height_m + 0.005)
         c.resetBasePositionAndOrientation(body, base.tolist(), quat)
         c.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0])
@@ -666,26 +667,3 @@ def _euler_rates(roll: float, pitch: float, body_omega: np.ndarray) -> np.ndarra
             (sr * wy + cr * wz) / cp,
         ]
     )
-
-
-def _quat_from_matrix(rot: np.ndarray) -> list[float]:
-    """Quaternion (x, y, z, w) of a rotation matrix (3, 3)."""
-    m = rot
-    tr = m[0, 0] + m[1, 1] + m[2, 2]
-    if tr > 0:
-        s = math.sqrt(tr + 1.0) * 2
-        w, x = 0.25 * s, (m[2, 1] - m[1, 2]) / s
-        y, z = (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s
-    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-        s = math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2]) * 2
-        w, x = (m[2, 1] - m[1, 2]) / s, 0.25 * s
-        y, z = (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s
-    elif m[1, 1] > m[2, 2]:
-        s = math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2]) * 2
-        w, x = (m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s
-        y, z = 0.25 * s, (m[1, 2] + m[2, 1]) / s
-    else:
-        s = math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1]) * 2
-        w, x = (m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s
-        y, z = (m[1, 2] + m[2, 1]) / s, 0.25 * s
-    return [x, y, z, w]

@@ -21,11 +21,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from _common import run_header, write_json_atomic
 
 import scate_gym
 from scate_gym.collect.runner import RunConfig, collect_run
+from scate_gym.io import atomic_write_json
 from scate_gym.lidar import make_lidar_config
+from scate_gym.provenance import run_header
 from scate_gym.terrain import generate, load_scene
 from scate_gym.vehicle import load_vehicle
 
@@ -87,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
             "config": vars(args) | {"json": str(args.json)},
             "results": results,
         }
-        write_json_atomic(args.json, payload)
+        atomic_write_json(args.json, payload)
     return 0
 
 

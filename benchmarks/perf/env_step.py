@@ -38,10 +38,11 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from _common import run_header, write_json_atomic
 
 import scate_gym
+from scate_gym.io import atomic_write_json
 from scate_gym.lidar import LIDAR_PRESETS
+from scate_gym.provenance import run_header
 from scate_gym.terrain import Terrain, generate, load_scene
 from scate_gym.terrain_spec import SceneSpec
 from scate_gym.vehicle import load_vehicle, vehicle_names
@@ -375,7 +376,7 @@ def main(argv: list[str] | None = None) -> int:
             },
             "results": results,
         }
-        write_json_atomic(args.json, data)
+        atomic_write_json(args.json, data)
         print(f"wrote {args.json}")
     return 0
 

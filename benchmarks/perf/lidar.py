@@ -43,11 +43,13 @@ from typing import Any
 import gymnasium as gym
 import numba
 import numpy as np
-from _common import run_header, write_json_atomic
 
 import scate_gym
-from scate_gym.lidar import LIDAR_PRESETS, Lidar, LidarConfig, LidarScan, _rpy_matrix
+from scate_gym.io import atomic_write_json
+from scate_gym.lidar import LIDAR_PRESETS, Lidar, LidarConfig, LidarScan
+from scate_gym.provenance import run_header
 from scate_gym.raycast import HeightfieldScene
+from scate_gym.rotation import rpy_matrix
 from scate_gym.terrain import Terrain, generate, load_scene
 from scate_gym.vehicle import load_vehicle, vehicle_names
 from scate_gym.world import ENV_GROUP, World
@@ -79,7 +81,7 @@ def sensor_poses(terrain: Terrain, count: int, seed: int) -> list[tuple[np.ndarr
             continue
         origin = np.array([x, y, float(terrain.height_at(x, y)) + SENSOR_HEIGHT_M])
         roll, pitch = rng.normal(0.0, 0.05, 2)
-        poses.append((origin, _rpy_matrix(roll, pitch, rng.uniform(-math.pi, math.pi))))
+        poses.append((origin, rpy_matrix(roll, pitch, rng.uniform(-math.pi, math.pi))))
     return poses
 
 
@@ -377,7 +379,7 @@ def main(argv: list[str] | None = None) -> int:
             },
             "results": res,
         }
-        write_json_atomic(args.json, data)
+        atomic_write_json(args.json, data)
         print(f"wrote {args.json}")
     return 0
 

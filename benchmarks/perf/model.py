@@ -3,7 +3,7 @@
 Run (with the package installed)::
 
     python benchmarks/perf/model.py [--data data/train/suv] [--points 65536] [--repeats 5] \
-        [--train-steps 20] [--config benchmarks/configs/model/scate.toml] [--restarts 2] \
+        [--train-steps 20] [--config scate] [--restarts 2] \
         [--compile] [--one-pass] [--json FILE]
 
 - ``inference``: ``Predictor.features`` + ``score`` on a cloud of ``--points`` points cut from
@@ -13,7 +13,7 @@ Run (with the package installed)::
   ratio ``2 threads / 1 thread`` is the peer comparison made in the same run. The eager
   forward works through each LFA block in cache-sized chunks of points
   (``scate_model.learn.randlanet.CHUNK_ELEMENTS``); ``--one-pass`` also times it in one pass over
-  the whole cloud (as training runs it, the layout before session 14), and
+  the whole cloud (as training runs it), and
   ``chunked / one-pass`` at 2 threads is that peer ratio. With
   ``--compile`` the same is timed with the backbone under ``torch.compile``
   (``Predictor(compile=True)``), and ``compiled / eager`` at 2 threads is the peer ratio; the
@@ -52,8 +52,8 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import run_header, write_json_atomic
-
+from scate_gym.io import atomic_write_json
+from scate_gym.provenance import run_header
 from scate_model.learn import randlanet
 from scate_model.learn.config import TrainConfig, load_train_config
 from scate_model.learn.data import TrainingData
@@ -277,7 +277,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{r['threads']:7d}  {r['s_per_step']:6.3f}   {r['train_time_min']:15.1f}")
     print(f"load average before {load_before[0]:.2f}, after {load_after[0]:.2f}")
     if args.json:
-        write_json_atomic(args.json, result)
+        atomic_write_json(args.json, result)
         print(f"wrote {args.json}")
     return 0
 

@@ -51,10 +51,11 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch
-from _common import run_header, write_json_atomic
 
 import scate_gym
+from scate_gym.io import atomic_write_json
 from scate_gym.lidar import LIDAR_PRESETS
+from scate_gym.provenance import run_header
 from scate_gym.vehicle import load_vehicle
 from scate_model.learn.predictor import Predictor
 from scate_model.learn.shipped import require_checkpoint
@@ -472,7 +473,7 @@ def main(argv: list[str] | None = None) -> int:
             },
             "results": results,
         }
-        write_json_atomic(args.json, data)
+        atomic_write_json(args.json, data)
         print(f"wrote {args.json}")
     return 0
 

@@ -41,7 +41,6 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from _common import package_version, run_header, write_json_atomic
 from env_step import (
     ACTION_SEED,
     Progress,
@@ -50,7 +49,9 @@ from env_step import (
 )
 
 import scate_gym
+from scate_gym.io import atomic_write_json
 from scate_gym.lidar import LIDAR_PRESETS
+from scate_gym.provenance import package_version, run_header
 from scate_gym.recording import EpisodeRecorder, RecorderConfig, require_rerun
 from scate_gym.vehicle import load_vehicle
 
@@ -359,7 +360,7 @@ def main(argv: list[str] | None = None) -> int:
             },
             "results": result,
         }
-        write_json_atomic(args.json, data)
+        atomic_write_json(args.json, data)
         print(f"wrote {args.json}")
     return 0
 

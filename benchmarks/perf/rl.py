@@ -35,10 +35,10 @@ import time
 from pathlib import Path
 from typing import Any
 
-from _common import run_header, write_json_atomic
-
 import scate_gym
+from scate_gym.io import atomic_write_json
 from scate_gym.lidar import LIDAR_PRESETS
+from scate_gym.provenance import run_header
 from scate_gym.terrain import load_scene
 from scate_gym.vehicle import load_vehicle
 
@@ -248,7 +248,7 @@ def main(argv: list[str] | None = None) -> int:
             },
             "results": results,
         }
-        write_json_atomic(args.json, data)
+        atomic_write_json(args.json, data)
         print(f"wrote {args.json}")
     return 0
 

@@ -11,6 +11,14 @@ rate, as failures.
 - ``paths_<scene>.png``: per fixed-layout scene, every method's and vehicle's paths over the
   terrain's semantic map (the paper's figure 5), one panel per vehicle.
 - ``rates.png``: success, rollover and collision rate per method and vehicle, with intervals.
+
+Provenance: every row names the sha256 of the checkpoint and policy its agent read
+(:mod:`scate_gym.bench.digests`). Per vehicle and method the report compares them with the
+shipped files: a method whose rows name another file is marked *stale* in the tables (a
+warning), one whose rows name no digest (a ``results.csv`` from before the digest columns)
+*digest unknown*; rows of one method made with different files are refused
+(:class:`MixedDigestsError`) unless ``allow_mixed_digests``. The tables are written before the
+charts, so a failing chart never loses them.
 """
 
 from __future__ import annotations
@@ -25,26 +33,47 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from scate_gym.collect.dataset import atomic_write_bytes
+from scate_gym.bench.digests import DigestAudit, audit_digests
+from scate_gym.bench.store import MANIFEST, METRIC_FIELDS, ResultsStore, path_file
+from scate_gym.bench.store import suite_from_manifest as suite_from_manifest
+from scate_gym.io import atomic_write_bytes
 from scate_gym.semantics import SemanticClass
 
 if TYPE_CHECKING:
-    from scate_gym.bench.suite import Suite
+    from collections.abc import Callable
 
-__all__ = ["CellStats", "cell_stats", "paper_findings", "wilson_interval", "write_report"]
+__all__ = [
+    "CellStats",
+    "MixedDigestsError",
+    "audit_folder",
+    "cell_stats",
+    "paper_findings",
+    "suite_from_manifest",
+    "wilson_interval",
+    "write_report",
+]
+
+
+class MixedDigestsError(ValueError):
+    """Rows of one method were made with different checkpoints or policies."""
+
 
 OUTCOMES = ("success", "rollover", "collision", "stuck", "timeout", "out_of_bounds", "error")
 
 
 def wilson_interval(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
-    """95 % Wilson score interval of a rate ``k / n`` (``(0, 1)`` for ``n = 0``)."""
+    """95 % Wilson score interval of a rate ``k / n`` (``(0, 1)`` for ``n = 0``).
+
+    The interval always holds the rate itself and lies in ``[0, 1]`` (rounding would otherwise
+    put the upper bound of ``k = n`` a hair below 1).
+    """
     if n <= 0:
         return (0.0, 1.0)
     p = k / n
     denom = 1.0 + z * z / n
     centre = (p + z * z / (2 * n)) / denom
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return (max(0.0, centre - half), min(1.0, centre + half))
+    return (max(0.0, min(p, centre - half)), min(1.0, max(p, centre + half)))
 
 
 def _num(row: dict[str, str], key: str) -> float | None:
@@ -66,8 +95,6 @@ class CellStats:
         self.counts = {o: sum(r["outcome"] == o for r in rows) for o in OUTCOMES}
         self.counts["other"] = self.n - sum(self.counts[o] for o in OUTCOMES)
         self.means: dict[str, float | None] = {}
-        from scate_gym.bench.runner import METRIC_FIELDS
-
         skip = ("outcome", "success", "steps", "time_s", "barn_score")  # barn: below
         keys = [k for k in METRIC_FIELDS if k not in skip]
         for key in keys:
@@ -123,8 +150,20 @@ def summary_markdown(
     *,
     command: str | None = None,
     version: str | None = None,
+    audit: DigestAudit | None = None,
 ) -> str:
-    """The ``summary.md`` text of ``rows`` (``results.csv`` rows) of ``suite`` (its dict)."""
+    """The ``summary.md`` text of ``rows`` (``results.csv`` rows) of ``suite`` (its dict).
+
+    ``audit`` (default: :func:`~scate_gym.bench.digests.audit_digests` of ``rows``) marks the
+    methods whose rows were made with files other than the shipped ones.
+    """
+    if audit is None:
+        audit = audit_digests(rows, suite.get("methods"))
+
+    def label(vehicle: str, method: str) -> str:
+        mark = audit.mark(vehicle, method)
+        return f"{method} ({mark})" if mark else method
+
     methods = list(suite["methods"])
     vehicles = list(suite["vehicles"])
     lines = [f"# scate-bench `{suite['name']}` results", ""]
@@ -161,7 +200,7 @@ def summary_markdown(
             s = by_vm[(v, m)]
             c = s.counts
             lines.append(
-                f"| {m} | {s.n} | {_rate(s, 'success')} | {_rate(s, 'rollover')} | "
+                f"| {label(v, m)} | {s.n} | {_rate(s, 'success')} | {_rate(s, 'rollover')} | "
                 f"{_rate(s, 'collision')} | {c['stuck']} / {c['timeout']} / "
                 f"{c['out_of_bounds']} / {c['error']} | {_fmt(s.means['time_to_goal_s'], 1)} | "
                 f"{_fmt(s.means['path_ratio'])} | {_fmt(s.means['mean_abs_roll_deg'], 1)} | "
@@ -197,7 +236,7 @@ def summary_markdown(
                     continue
                 c = s.counts
                 lines.append(
-                    f"| {v} | {m} | {s.n} | {c['success']} | {c['rollover']} | "
+                    f"| {v} | {label(v, m)} | {s.n} | {c['success']} | {c['rollover']} | "
                     f"{c['collision']} | {_fmt(s.means['mean_wheel_force_rel'], 3)} | "
                     f"{_fmt(s.means['peak_wheel_force_rel'])} | "
                     f"{_fmt(s.means['mean_speed_mps'])} | {_fmt(s.means['bump_fraction'])} | "
@@ -216,6 +255,7 @@ def summary_markdown(
             *findings,
             "",
         ]
+    lines += _provenance_lines(audit, vehicles, methods)
     errors = [r for r in rows if r["outcome"] == "error"]
     if errors:
         lines += ["## Errors", ""]
@@ -225,6 +265,47 @@ def summary_markdown(
             lines.append(f"- … and {len(errors) - 20} more (see `results.csv`)")
         lines.append("")
     return "\n".join(lines)
+
+
+def _provenance_lines(audit: DigestAudit, vehicles: list[str], methods: list[str]) -> list[str]:
+    """The ``## Checkpoints and policies`` section: per vehicle and method, the digests its
+    rows name against the shipped files'."""
+    got = [
+        audit.methods[(v, m)]
+        for v in vehicles
+        for m in methods
+        if (v, m) in audit.methods and audit.methods[(v, m)].digests
+    ]
+    if not got:
+        return []
+    lines = [
+        "## Checkpoints and policies",
+        "",
+        "The sha256 (first 12 hex digits) of the files each method's rows were made with, and "
+        "of the shipped file. *stale*: made with another file than the one shipped now; "
+        "*digest unknown*: the rows name no file.",
+        "",
+        "| vehicle | method | rows | checkpoint sha256 | policy sha256 | shipped | status |",
+        "| " + " | ".join(["---"] * 7) + " |",
+    ]
+
+    def named(counts: dict[str, int] | None) -> str:
+        if not counts:
+            return "–"
+        return ", ".join(f"`{d[:12]}` x{n}" if d else f"none x{n}" for d, n in counts.items())
+
+    for g in got:
+        shipped = ", ".join(
+            f"{col.split('_')[0]} `{d[:12]}`" if d else f"{col.split('_')[0]} missing"
+            for col, d in g.shipped.items()
+        )
+        lines.append(
+            f"| {g.vehicle} | {g.method} | {g.rows} | {named(g.digests.get('checkpoint_sha256'))}"
+            f" | {named(g.digests.get('policy_sha256'))} | {shipped or '–'} | "
+            f"{g.mark or 'current'} |"
+        )
+    lines.append("")
+    return lines
 
 
 def _cell(rows: list[dict[str, str]], vehicle: str, scene: str, method: str) -> CellStats | None:
@@ -361,7 +442,6 @@ def paths_png(
     from matplotlib.figure import Figure
     from matplotlib.patches import Circle
 
-    from scate_gym.bench.runner import path_file
     from scate_gym.terrain import generate
     from scate_gym.terrain_spec import load_scene
 
@@ -474,8 +554,8 @@ def rates_png(path: Path, rows: list[dict[str, str]], suite: dict[str, Any]) -> 
                 rate = s.rate(outcome) if s else np.nan
                 a, b = s.interval(outcome) if s else (np.nan, np.nan)
                 values.append(rate)
-                lo.append(rate - a)
-                hi.append(b - rate)
+                lo.append(max(0.0, rate - a))
+                hi.append(max(0.0, b - rate))
             ax.bar(
                 x + (j - (len(vehicles) - 1) / 2) * width,
                 values,
@@ -498,103 +578,116 @@ def rates_png(path: Path, rows: list[dict[str, str]], suite: dict[str, Any]) -> 
     return path
 
 
+def audit_folder(out: str | Path) -> DigestAudit:
+    """The digests of the results folder ``out``'s rows against the shipped files.
+
+    Raises:
+        ValueError: ``out`` is not a scate-bench results folder.
+    """
+    rows, manifest = _load(Path(out))
+    return audit_digests(rows, manifest["suite"]["methods"])
+
+
+def _load(out: Path) -> tuple[list[dict[str, str]], dict[str, Any]]:
+    manifest_path = out / MANIFEST
+    if not manifest_path.is_file():
+        raise ValueError(f"{out} is not a scate-bench results folder (no {MANIFEST})")
+    try:
+        manifest = json.loads(manifest_path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"corrupt {manifest_path}: {exc}") from exc
+    suite = suite_from_manifest(manifest, where=str(manifest_path))
+    return list(ResultsStore(out, suite).rows.values()), manifest
+
+
 def write_report(
     out: str | Path,
     *,
     command: str | None = None,
     plots: bool = True,
+    allow_mixed_digests: bool = False,
+    on_warning: Callable[[str], None] | None = None,
 ) -> list[Path]:
     """Write ``summary.md``, ``summary.json`` and (``plots``) the PNGs of the results folder
     ``out``; the files written.
 
+    The tables come first: a chart that fails to draw is skipped with a warning, the tables
+    stay. ``on_warning`` gets one line per warning (methods of stale or unknown digest, charts
+    not drawn); default: none reported.
+
     Raises:
         ValueError: ``out`` is not a scate-bench results folder.
+        MixedDigestsError: rows of one vehicle and method name different checkpoints or
+            policies (nothing written), unless ``allow_mixed_digests``.
     """
-    from scate_gym.bench.runner import MANIFEST, ResultsStore
     from scate_gym.bench.suite import scene_id
 
+    warn = on_warning if on_warning is not None else (lambda message: None)
     out = Path(out)
-    manifest_path = out / MANIFEST
-    if not manifest_path.is_file():
-        raise ValueError(f"{out} is not a scate-bench results folder (no {MANIFEST})")
-    manifest = json.loads(manifest_path.read_text())
+    rows, manifest = _load(out)
     suite_dict = manifest["suite"]
-    suite = suite_from_manifest(manifest, where=str(manifest_path))
-    store = ResultsStore(out, suite)
-    rows = list(store.rows.values())
+    audit = audit_digests(rows, suite_dict["methods"])
+    if audit.mixed and not allow_mixed_digests:
+        lines = [m for m in audit.messages() if "different files" in m]
+        raise MixedDigestsError(
+            f"{out}: rows of one method were made with different checkpoints or policies, "
+            "so its rates mix two models:\n  "
+            + "\n  ".join(lines)
+            + "\nrerun those episodes into another --out folder, or pass --allow-mixed-digests "
+            "to report them pooled anyway"
+        )
+    for message in audit.messages():
+        warn(message)
     written = []
     text = summary_markdown(
-        rows, suite_dict, command=command, version=manifest.get("package_version")
+        rows, suite_dict, command=command, version=manifest.get("package_version"), audit=audit
     )
     atomic_write_bytes(out / "summary.md", (text + "\n").encode())
     written.append(out / "summary.md")
+
+    def with_mark(stats: CellStats, vehicle: str, method: str) -> dict[str, Any]:
+        return {**stats.as_dict(), "provenance": audit.mark(vehicle, method) or "current"}
+
     summary = {
         "suite": suite_dict["name"],
         "digest": manifest["digest"],
         "package_version": manifest.get("package_version"),
         "episodes": len(rows),
         "by_vehicle_method": {
-            f"{v}/{m}": s.as_dict() for (v, m), s in cell_stats(rows, ("vehicle", "method")).items()
+            f"{v}/{m}": with_mark(s, v, m)
+            for (v, m), s in cell_stats(rows, ("vehicle", "method")).items()
         },
         "by_scene_vehicle_method": {
-            "/".join(k): s.as_dict()
+            "/".join(k): with_mark(s, k[1], k[2])
             for k, s in cell_stats(rows, ("scene", "vehicle", "method")).items()
         },
+        "digests": {f"{v}/{m}": g.as_dict() for (v, m), g in audit.methods.items()},
+        "stale_rows": sorted(k for k, status in audit.row_status.items() if status == "stale"),
     }
     atomic_write_bytes(out / "summary.json", json.dumps(summary, indent=2).encode())
     written.append(out / "summary.json")
-    if plots and rows:
-        for scene in suite_dict["scenes"]:
-            sid = scene_id(scene)
-            scene_rows = [r for r in rows if r["scene"] == sid and r["outcome"] != "error"]
-            if scene_rows:
-                p = paths_png(out / f"paths_{sid}.png", scene, scene_rows, out, suite_dict)
-                if p:
-                    written.append(p)
-        p = rates_png(out / "rates.png", rows, suite_dict)
+    if not (plots and rows):
+        return written
+    charts: list[tuple[str, Callable[[], Path | None]]] = []
+    for scene in suite_dict["scenes"]:
+        sid = scene_id(scene)
+        scene_rows = [r for r in rows if r["scene"] == sid and r["outcome"] != "error"]
+        if scene_rows:
+            charts.append(
+                (
+                    f"paths_{sid}.png",
+                    lambda scene=scene, sid=sid, scene_rows=scene_rows: paths_png(
+                        out / f"paths_{sid}.png", scene, scene_rows, out, suite_dict
+                    ),
+                )
+            )
+    charts.append(("rates.png", lambda: rates_png(out / "rates.png", rows, suite_dict)))
+    for name, draw in charts:
+        try:
+            p = draw()
+        except Exception as exc:  # a chart is a view of the tables: never lose them for it
+            warn(f"{out / name} not written: {type(exc).__name__}: {exc}")
+            continue
         if p:
             written.append(p)
     return written
-
-
-def suite_from_manifest(manifest: dict[str, Any], where: str = "suite.json") -> Suite:
-    """The :class:`~scate_gym.bench.suite.Suite` a results folder's ``suite.json`` records.
-
-    Raises:
-        ValueError: the manifest holds no valid suite.
-    """
-    from scate_gym.bench.suite import parse_suite
-
-    if not isinstance(manifest.get("suite"), dict):
-        raise ValueError(f"{where}: no suite recorded")
-    return parse_suite(_toml_form(manifest["suite"]), where=where)
-
-
-def _toml_form(suite: dict[str, Any]) -> dict[str, Any]:
-    """The suite dict of a manifest back in the form of a suite file (for :func:`parse_suite`)."""
-    from scate_gym.methods import METHODS
-
-    agents = {
-        name: {"agent": m["agent"], "kwargs": m["kwargs"], "description": m["description"]}
-        for name, m in suite["methods"].items()
-        if name not in METHODS or METHODS[name].as_dict() != {**m, "kwargs": dict(m["kwargs"])}
-    }
-    raw = {
-        "name": suite["name"],
-        "description": suite.get("description", ""),
-        "vehicles": suite["vehicles"],
-        "random_scenes": suite["random_scenes"],
-        "methods": list(suite["methods"]),
-        "seeds": suite["seeds"],
-        "env": suite["env"],
-        "sensor": suite["sensor"],
-    }
-    if suite["scenes"]:
-        raw["scenes"] = suite["scenes"]
-    if suite.get("max_steps") is not None:
-        raw["max_steps"] = suite["max_steps"]
-    if suite.get("random_seeds") is not None:
-        raw["random_seeds"] = suite["random_seeds"]
-    if agents:
-        raw["agents"] = agents
-    return raw

@@ -6,8 +6,10 @@
   invocation (executor, workers, episodes run, wall time). A folder holding another suite is
   refused before anything runs.
 - ``results.csv``: one row per episode (:data:`RESULT_FIELDS`), appended and flushed to disk
-  as each episode ends. A rerun skips the episodes already in it, so an interrupted run loses
-  at most the episodes in flight; a torn last line (killed mid-write) is dropped on reopen.
+  as each episode ends, with the sha256 of the checkpoint and policy file its agent read
+  (:mod:`scate_gym.bench.digests`). A rerun skips the episodes already in it, so an
+  interrupted run loses at most the episodes in flight; a torn last line (killed mid-write) is
+  dropped on reopen. The folder's files and columns are :mod:`scate_gym.bench.store`'s.
 - ``paths/<vehicle>__<scene>__<method>__<seed>.npy``: the episode's ``(N, 3)`` float32 world
   positions [m], for the path plots.
 
@@ -25,7 +27,6 @@ suite goes on.
 
 from __future__ import annotations
 
-import csv
 import io
 import json
 import math
@@ -33,7 +34,7 @@ import os
 import sys
 import time
 import traceback
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -41,8 +42,19 @@ from typing import Any
 import numpy as np
 
 from scate_gym import __version__
+from scate_gym.bench.digests import agent_digests, expected_files
+from scate_gym.bench.store import (
+    DIGEST_FIELDS,
+    MANIFEST,
+    RESULT_FIELDS,
+    RESULTS_CSV,
+    BenchError,
+    ResultsStore,
+    path_file,
+    suite_from_manifest,
+)
 from scate_gym.bench.suite import Job, Suite
-from scate_gym.collect.dataset import atomic_write_bytes
+from scate_gym.io import atomic_write_bytes
 
 __all__ = [
     "EXECUTORS",
@@ -54,53 +66,16 @@ __all__ = [
     "adopt_rows",
     "execute",
     "path_file",
+    "payload_for",
     "preflight",
     "run_job",
     "run_suite",
 ]
 
 EXECUTORS = ("local", "ray")
-RESULTS_CSV = "results.csv"
-MANIFEST = "suite.json"
-PATHS_DIR = "paths"
-
-JOB_FIELDS = ("key", "vehicle", "scene", "terrain_seed", "method", "seed")
-METRIC_FIELDS = (
-    "outcome",
-    "success",
-    "steps",
-    "time_s",
-    "time_to_goal_s",
-    "path_length_m",
-    "straight_line_m",
-    "path_ratio",
-    "mean_abs_roll_deg",
-    "max_abs_roll_deg",
-    "mean_abs_pitch_deg",
-    "max_abs_pitch_deg",
-    "mean_wheel_force_rel",
-    "peak_wheel_force_rel",
-    "chassis_strikes",
-    "total_reward",
-    "barn_score",
-    "bump_fraction",
-)
-RESULT_FIELDS: tuple[str, ...] = (*JOB_FIELDS, *METRIC_FIELDS, "error", "wall_s")
-"""Columns of ``results.csv``: the job, :class:`scate_gym.metrics.EpisodeMetrics`, the
-fraction of the path over BUMP cells (:func:`scate_gym.metrics.bump_fraction`), the error
-message of an ``error`` row, and the episode's wall time [s]."""
-
-
-class BenchError(ValueError):
-    """A suite cannot run as asked (bad suite, missing checkpoint, foreign output folder)."""
 
 
 # --------------------------------------------------------------------------- one episode
-def path_file(out: str | Path, key: str) -> Path:
-    """Where the positions of the episode ``key`` are stored under the results folder."""
-    return Path(out) / PATHS_DIR / (key.replace("/", "__").replace("@", "-") + ".npy")
-
-
 def _pin_threads(threads: int) -> None:
     for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
         os.environ[var] = str(threads)
@@ -123,6 +98,22 @@ def _format(value: Any) -> str:
 
 def _job_row(job: Job) -> dict[str, Any]:
     return {"key": job.key, **asdict(job), "scene": job.scene_id}
+
+
+def _digests(agent: Any, payload: dict[str, Any], job: Job) -> dict[str, str]:
+    """The digest columns of an episode of ``agent``: from the agent, else from the shipped
+    files the registered method reads (:func:`scate_gym.bench.digests.agent_digests`)."""
+    record = {"agent": payload["agent"], "kwargs": dict(payload.get("agent_kwargs", {}))}
+    expected = expected_files(job.method, job.vehicle, record)
+    fallback = {
+        "checkpoint": expected["checkpoint_sha256"],
+        "policy": expected["policy_sha256"],
+    }
+    return agent_digests(agent, fallback)
+
+
+def _digests_of(row: dict[str, Any]) -> dict[str, Any]:
+    return {k: row[k] for k in DIGEST_FIELDS if k in row}
 
 
 def run_job(payload: dict[str, Any]) -> dict[str, str]:
@@ -152,6 +143,7 @@ def run_job(payload: dict[str, Any]) -> dict[str, str]:
         agent = load_agent(
             payload["agent"], vehicle, seed=job.seed, **dict(payload.get("agent_kwargs", {}))
         )
+        row.update(_digests(agent, payload, job))
         env = gym.make("ScaTE-OffRoad-v0", **payload["env"])
         _pin_threads(threads)  # the agent or env may have imported torch/numba just now
         options = None if job.terrain_seed is None else {"terrain_seed": job.terrain_seed}
@@ -172,7 +164,7 @@ def run_job(payload: dict[str, Any]) -> dict[str, str]:
         last = traceback.extract_tb(exc.__traceback__)[-1:]
         where = f" at {Path(last[0].filename).name}:{last[0].lineno}" if last else ""
         message = f"{type(exc).__name__}: {exc}{where}".replace("\n", " ").replace("\r", " ")
-        row = {**_job_row(job), "outcome": "error", "success": False}
+        row = {**_job_row(job), **_digests_of(row), "outcome": "error", "success": False}
         row["error"] = message[:1000]
     finally:
         if env is not None:
@@ -271,108 +263,6 @@ def execute(
 
 
 # --------------------------------------------------------------------------- results folder
-class ResultsStore:
-    """The results folder of one suite: ``suite.json``, ``results.csv``, ``paths/``.
-
-    Raises (on construction):
-        BenchError: the folder holds results of another suite, or a ``results.csv`` with
-            other columns.
-    """
-
-    def __init__(self, out: str | Path, suite: Suite) -> None:
-        self.out = Path(out)
-        self.suite = suite
-        self.csv_path = self.out / RESULTS_CSV
-        self.manifest_path = self.out / MANIFEST
-        if self.out.exists() and not self.out.is_dir():
-            raise BenchError(f"--out {self.out} is a file, not a folder")
-        self.manifest = self._manifest()
-        self.rows: dict[str, dict[str, str]] = self._load_rows()
-
-    def _manifest(self) -> dict[str, Any]:
-        if self.manifest_path.is_file():
-            try:
-                manifest = json.loads(self.manifest_path.read_text())
-            except json.JSONDecodeError as exc:
-                raise BenchError(f"corrupt {self.manifest_path}: {exc}") from exc
-            if manifest.get("digest") != self.suite.digest():
-                raise BenchError(
-                    f"{self.out} holds results of suite {manifest.get('suite', {}).get('name')!r} "
-                    f"(digest {str(manifest.get('digest'))[:12]}), not of suite "
-                    f"{self.suite.name!r} as given now (digest {self.suite.digest()[:12]}); "
-                    "use another --out folder"
-                )
-            return manifest
-        if self.csv_path.exists():
-            raise BenchError(
-                f"{self.out} has a {RESULTS_CSV} but no {MANIFEST}: not a scate-bench folder "
-                "of this suite; use another --out folder"
-            )
-        return {
-            "suite": self.suite.as_dict(),
-            "digest": self.suite.digest(),
-            "package_version": __version__,
-            "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-            "runs": [],
-        }
-
-    def _load_rows(self) -> dict[str, dict[str, str]]:
-        if not self.csv_path.is_file():
-            return {}
-        text = self.csv_path.read_text()
-        if text and not text.endswith("\n"):  # torn last line of a killed run
-            text = text[: text.rfind("\n") + 1]
-            atomic_write_bytes(self.csv_path, text.encode())
-        reader = csv.DictReader(io.StringIO(text))
-        if reader.fieldnames is not None and tuple(reader.fieldnames) != RESULT_FIELDS:
-            raise BenchError(
-                f"{self.csv_path} has the columns {reader.fieldnames}, this scate-bench writes "
-                f"{list(RESULT_FIELDS)}; use another --out folder"
-            )
-        rows = {}
-        for row in reader:
-            if None in row or any(v is None for v in row.values()):
-                continue  # a short row: treated as not run
-            rows[row["key"]] = row
-        return rows
-
-    def done(self, *, retry_errors: bool = False) -> set[str]:
-        """Keys of the episodes already in ``results.csv`` (``error`` rows excluded with
-        ``retry_errors``)."""
-        return {k for k, r in self.rows.items() if not (retry_errors and r["outcome"] == "error")}
-
-    def write_manifest(self) -> None:
-        self.out.mkdir(parents=True, exist_ok=True)
-        blob = json.dumps(self.manifest, indent=2, default=str).encode()
-        atomic_write_bytes(self.manifest_path, blob)
-
-    def drop(self, keys: Iterable[str]) -> None:
-        """Remove rows (``error`` rows to be retried), rewriting ``results.csv`` atomically."""
-        keys = set(keys)
-        if not keys:
-            return
-        for k in keys:
-            self.rows.pop(k, None)
-        buf = io.StringIO()
-        writer = csv.DictWriter(buf, RESULT_FIELDS, lineterminator="\n")
-        writer.writeheader()
-        writer.writerows(self.rows.values())
-        atomic_write_bytes(self.csv_path, buf.getvalue().encode())
-
-    def append(self, row: dict[str, str]) -> None:
-        """Append one row and flush it to disk."""
-        self.out.mkdir(parents=True, exist_ok=True)
-        new = not self.csv_path.exists() or self.csv_path.stat().st_size == 0
-        with open(self.csv_path, "a", newline="") as fh:
-            writer = csv.DictWriter(fh, RESULT_FIELDS, lineterminator="\n")
-            if new:
-                writer.writeheader()
-            writer.writerow(row)
-            fh.flush()
-            os.fsync(fh.fileno())
-        self.rows[row["key"]] = row
-
-
 # --------------------------------------------------------------------------- the suite
 def preflight(suite: Suite, jobs: list[Job]) -> None:
     """Build every (vehicle, method) agent of ``jobs`` once, before any episode runs.
@@ -453,8 +343,6 @@ def adopt_rows(src: str | Path, suite: Suite, out: str | Path) -> AdoptReport:
     Raises:
         BenchError: ``src`` is not a results folder, or ``out`` holds another suite.
     """
-    from scate_gym.bench.report import suite_from_manifest
-
     src = Path(src)
     manifest_path = src / MANIFEST
     if not manifest_path.is_file() or not (src / RESULTS_CSV).is_file():

@@ -14,6 +14,11 @@ Rerunning the same command resumes: the episodes already in ``DIR/results.csv`` 
 suite into the same folder; the rest can follow later. The run prints how many episodes it ran
 and its wall time, and records both in ``DIR/suite.json``. ``adopt SRC`` copies into a folder
 of a revised suite the rows of an older folder whose episodes the suite still runs the same way.
+
+Every row names the sha256 of the checkpoint and policy its agent read. The report warns (and
+marks *stale* in its tables) a method whose rows were made with other files than the shipped
+ones, and refuses (exit 2) a folder whose rows of one method name different files, unless
+``--allow-mixed-digests``.
 """
 
 from __future__ import annotations
@@ -63,8 +68,22 @@ def _parser() -> argparse.ArgumentParser:
         "--retry-errors", action="store_true", help="run again the episodes recorded as error"
     )
     ap.add_argument("--no-plots", action="store_true", help="write the tables only")
+    _mixed_flag(ap)
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     return ap
+
+
+def _mixed_flag(ap: argparse.ArgumentParser) -> None:
+    ap.add_argument(
+        "--allow-mixed-digests",
+        action="store_true",
+        help="report a method whose rows were made with different checkpoints or policies "
+        "(refused by default)",
+    )
+
+
+def _warn(message: str) -> None:
+    print(f"scate-bench: warning: {message}", file=sys.stderr)
 
 
 def _raise_interrupt(signum: int, frame: object) -> None:
@@ -77,9 +96,15 @@ def _report_main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(prog="scate-bench report", description="rewrite the tables")
     ap.add_argument("out", help="a scate-bench results folder")
     ap.add_argument("--no-plots", action="store_true")
+    _mixed_flag(ap)
     args = ap.parse_args(argv)
     try:
-        for path in write_report(args.out, plots=not args.no_plots):
+        for path in write_report(
+            args.out,
+            plots=not args.no_plots,
+            allow_mixed_digests=args.allow_mixed_digests,
+            on_warning=_warn,
+        ):
             print(f"wrote {path}")
     except (ValueError, BenchError) as exc:
         print(f"scate-bench report: error: {exc}", file=sys.stderr)
@@ -99,10 +124,16 @@ def _adopt_main(argv: list[str]) -> int:
     ap.add_argument("--suite", required=True, help="suite name or TOML path")
     ap.add_argument("--out", required=True, help="results folder of --suite (created)")
     ap.add_argument("--no-plots", action="store_true")
+    _mixed_flag(ap)
     args = ap.parse_args(argv)
     try:
         report = adopt_rows(args.src, load_suite(args.suite), args.out)
-        write_report(args.out, plots=not args.no_plots)
+        write_report(
+            args.out,
+            plots=not args.no_plots,
+            allow_mixed_digests=args.allow_mixed_digests,
+            on_warning=_warn,
+        )
     except (ValueError, BenchError) as exc:
         print(f"scate-bench adopt: error: {exc}", file=sys.stderr)
         return 2
@@ -150,7 +181,13 @@ def main(argv: list[str] | None = None) -> int:
             retry_errors=args.retry_errors,
             progress=not args.quiet,
         )
-        written = write_report(args.out, command=command, plots=not args.no_plots)
+        written = write_report(
+            args.out,
+            command=command,
+            plots=not args.no_plots,
+            allow_mixed_digests=args.allow_mixed_digests,
+            on_warning=_warn,
+        )
         total_s = time.perf_counter() - t0
     except (ValueError, BenchError) as exc:
         print(f"scate-bench: error: {exc}", file=sys.stderr)

@@ -19,10 +19,7 @@ detected on load.
 
 from __future__ import annotations
 
-import hashlib
 import json
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -31,16 +28,16 @@ import numpy as np
 from scate_gym.collect.labelling import LABEL_FIELDS
 from scate_gym.collect.mapping import VoxelMap
 from scate_gym.collect.runner import RunRecord
+from scate_gym.io import atomic_write_bytes
+from scate_gym.provenance import sha256_file
 
 __all__ = [
     "SCHEMA_VERSION",
     "TILE_FIELDS",
     "DatasetError",
     "PUDataset",
-    "atomic_write_bytes",
     "load_run",
     "save_run",
-    "sha256_file",
 ]
 
 SCHEMA_VERSION = 1
@@ -67,23 +64,6 @@ class DatasetError(ValueError):
     """A dataset folder or file is not what was expected (message names the file)."""
 
 
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` via a temporary file in the same folder and a rename."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        os.fchmod(fd, 0o644)  # mkstemp makes 0600; the result is a normal shared file
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def _npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
     import io
 
@@ -98,14 +78,6 @@ def _npy_bytes(array: np.ndarray) -> bytes:
     buf = io.BytesIO()
     np.save(buf, array)
     return buf.getvalue()
-
-
-def sha256_file(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def save_run(path: Path, run: RunRecord) -> str:

@@ -9,7 +9,6 @@ tiles are rebuilt from the run files whenever the set of runs changes.
 from __future__ import annotations
 
 import dataclasses
-import platform
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -17,14 +16,12 @@ from typing import Any
 
 import numpy as np
 
-import scate_gym
 from scate_gym.collect.dataset import (
     SCHEMA_VERSION,
     DatasetError,
     load_run,
     read_manifest,
     save_run,
-    sha256_file,
     write_manifest,
     write_tile,
 )
@@ -32,6 +29,8 @@ from scate_gym.collect.labelling import LABEL_FIELDS, label_points, wheel_tracks
 from scate_gym.collect.mapping import merge_voxel_maps
 from scate_gym.collect.runner import RunConfig, collect_run
 from scate_gym.lidar import LidarConfig, make_lidar_config
+from scate_gym.progress import progress_bar
+from scate_gym.provenance import run_header, sha256_file
 from scate_gym.semantics import SemanticClass
 from scate_gym.terrain import Terrain, generate, load_scene
 from scate_gym.vehicle import VehicleSpec, load_vehicle
@@ -85,10 +84,11 @@ def _setup(config: CollectConfig) -> tuple[VehicleSpec, Terrain, LidarConfig]:
 
 
 def _new_manifest(config: CollectConfig, vehicle: VehicleSpec, terrain: Terrain) -> dict:
+    header = run_header()
     return {
         "schema_version": SCHEMA_VERSION,
-        "package_version": scate_gym.__version__,
-        "python": platform.python_version(),
+        **header,
+        "python": header["versions"]["python"],
         "config": config.as_json(),
         "vehicle": json_clean(dataclasses.asdict(vehicle)),
         "scene": {"name": terrain.name, "terrain_seed": terrain.seed},
@@ -141,7 +141,13 @@ def collect(
     out.mkdir(parents=True, exist_ok=True)
     write_manifest(out, manifest)
     total_s = config.runs * config.run.duration_s
-    bar = _progress_bar(total_s, progress, f"{config.vehicle} on {config.scene}")
+    bar = progress_bar(
+        total_s,
+        f"{config.vehicle} on {config.scene}",
+        "sim s",
+        enabled=progress,
+        bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} sim s [{elapsed}<{remaining}]",
+    )
     try:
         for i in range(config.runs):
             name = f"run_{i:05d}.npz"
@@ -254,20 +260,3 @@ def build_tiles(
         "events": [e for r in runs for e in r.events],
     }
     return {"tiles": tiles, "counts": counts}
-
-
-class _NoBar:
-    def update(self, _: float) -> None:
-        pass
-
-    def close(self) -> None:
-        pass
-
-
-def _progress_bar(total_s: float, enabled: bool, desc: str):
-    if not enabled:
-        return _NoBar()
-    from tqdm import tqdm
-
-    fmt = "{l_bar}{bar}| {n:.0f}/{total:.0f} sim s [{elapsed}<{remaining}]"
-    return tqdm(total=total_s, unit="sim s", desc=desc, dynamic_ncols=True, bar_format=fmt)

@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from scate_gym.collect.dataset import PUDataset
+from scate_gym.io import atomic_write
 from scate_gym.semantics import SemanticClass
 
 __all__ = ["dataset_stats", "format_stats", "plot_birds_eye"]
@@ -113,8 +114,7 @@ def plot_birds_eye(data: PUDataset, path: Path, max_unlabeled: int = 400_000) ->
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_title(f"{vehicle['name']} on {data.manifest['scene']['name']}: positives by force")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp)
-    plt.close(fig)
-    tmp.replace(path)
+    try:
+        atomic_write(path, fig.savefig)
+    finally:
+        plt.close(fig)

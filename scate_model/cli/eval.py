@@ -13,7 +13,6 @@ their own figure (``_2``, ``_3``, ... in the order given).
 from __future__ import annotations
 
 import argparse
-import json
 import shlex
 import sys
 from dataclasses import asdict
@@ -38,7 +37,9 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     import torch
 
-    from scate_gym.collect.dataset import DatasetError, atomic_write_bytes
+    from scate_gym.collect.dataset import DatasetError
+    from scate_gym.io import atomic_write_json
+    from scate_gym.provenance import run_header
     from scate_model.learn.checkpoint import CheckpointError
     from scate_model.learn.data import DataError, TrainingData
     from scate_model.learn.evaluate import evaluate, figure_names, plot_cloud, write_table
@@ -82,8 +83,9 @@ def main(argv: list[str] | None = None) -> int:
             plot_cloud(cloud, out / name, f"{pred.method} on {pred.vehicle} ({path})")
     command = "scate-eval " + " ".join(shlex.quote(a) for a in (argv or sys.argv[1:]))
     write_table(results, out, command=command)
-    payload = {"command": command, "results": [asdict(r) for r in results]}
-    atomic_write_bytes(out / "results.json", json.dumps(payload, indent=2).encode())
+    header = run_header(argv, packages=("torch", "numpy"))
+    payload = {**header, "command": command, "results": [asdict(r) for r in results]}
+    atomic_write_json(out / "results.json", payload)
     print(f"wrote {out / 'table_I.md'}")
     return 0
 

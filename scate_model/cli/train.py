@@ -19,16 +19,14 @@ torch's count) split among them: on two cores, ``--restarts 2 --jobs 2`` trains 
 by side on one thread each instead of one after the other on two. A seed trains in its worker
 as it would in the main process on the same thread count: ``--threads 2 --jobs 2`` keeps
 bitwise the checkpoint of ``--threads 1`` without ``--jobs``
-(tests/scate_model/test_end_to_end.py). On session 15's two cores it was no faster: 24.7 min
-for the shipped ScaTE config, data loading included, against 22.4 min of training steps one
-seed after the other (benchmarks/results/model/README.md, Speed). Where one process scales
-badly over many threads, side by side processes can use them better.
+(tests/scate_model/test_end_to_end.py). Whether it is faster depends on the machine
+(benchmarks/results/model/README.md, Speed, gives the figures and the command): where one
+process scales badly over many threads, side by side processes can use them better.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import multiprocessing
 import shutil
 import sys
@@ -37,7 +35,8 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from scate_model.learn.config import METHODS, TrainConfig, load_train_config
+from scate_gym.io import atomic_write, atomic_write_json
+from scate_model.learn.config import METHODS, TrainConfig, load_train_config, shipped_config_names
 
 if TYPE_CHECKING:
     from scate_model.learn.checkpoint import Checkpoint
@@ -49,7 +48,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--data", required=True, help="scate-collect dataset folder")
     p.add_argument("--method", required=True, choices=METHODS)
     p.add_argument("--out", required=True, help="checkpoint file to write (.pt)")
-    p.add_argument("--config", help="training config TOML (default: built-in defaults)")
+    p.add_argument(
+        "--config",
+        help=f"training config: a TOML file or a shipped recipe {list(shipped_config_names())} "
+        "(default: the shipped recipe of --method)",
+    )
     p.add_argument("--work", help="run folder (default: <out>.run)")
     p.add_argument("--steps", type=int, help="override the config's steps")
     p.add_argument("--seed", type=int, help="override the config's seed")
@@ -153,12 +156,9 @@ def main(argv: list[str] | None = None) -> int:
         torch.set_num_threads(args.threads)
     try:
         overrides = {"method": args.method, "steps": args.steps, "seed": args.seed}
-        if args.config:
-            config = load_train_config(args.config, **overrides)
-        else:
-            config = TrainConfig(**{k: v for k, v in overrides.items() if v is not None})
+        config = load_train_config(args.config or args.method, **overrides)
         data = TrainingData(args.data, config.regression_target)
-    except (ValueError, DatasetError, DataError) as exc:
+    except (ValueError, FileNotFoundError, DatasetError, DataError) as exc:
         print(f"scate-train: {exc}", file=sys.stderr)
         return 2
     if args.restarts < 1:
@@ -189,7 +189,6 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     model = work / "model.pt"
     if args.restarts > 1:
-        from scate_gym.collect.dataset import atomic_write_bytes
         from scate_model.learn.checkpoint import save_checkpoint
         from scate_model.learn.train import final_objective
 
@@ -206,12 +205,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"  seed {s_}: final objective {v:.4f}")
         print(f"  kept seed {seed}")
         checkpoint.meta["restarts"] = record
-        atomic_write_bytes(work / "restarts.json", (json.dumps(record, indent=2) + "\n").encode())
+        atomic_write_json(work / "restarts.json", record)
         save_checkpoint(model, checkpoint)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp")
-    shutil.copyfile(model, tmp)
-    tmp.replace(out)
+    atomic_write(out, lambda tmp: shutil.copyfile(model, tmp))
     print(
         f"wrote {out} ({out.stat().st_size / 1024:.0f} KiB) in {time.perf_counter() - start:.0f} s"
     )

@@ -1,4 +1,5 @@
-"""The learning stage: from a ``scate-collect`` dataset to a :class:`~scate_model.learn.predictor.Predictor`.
+"""The learning stage: from a ``scate-collect`` dataset to a
+:class:`~scate_model.learn.predictor.Predictor`.
 
 ``data`` (training crops) -> ``neighbours`` (KD-tree indices) -> ``randlanet`` (backbone) ->
 ``model`` (ScaTE heads) -> ``losses`` -> ``train`` (``scate-train``) -> ``checkpoint`` ->

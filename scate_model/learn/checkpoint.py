@@ -17,7 +17,7 @@ from typing import Any
 
 import torch
 
-from scate_gym.collect.dataset import atomic_write_bytes
+from scate_gym.io import atomic_write_bytes
 from scate_model.learn.config import METHODS, TrainConfig, train_config_from_dict
 
 __all__ = [
@@ -49,7 +49,9 @@ class Checkpoint:
     Attributes:
         config: the training config.
         meta: vehicle (its spec as a dict), dataset (folder, manifest hash), num_wheels,
-            static_wheel_load_n, top_speed_mps, voxel_m, step, package version.
+            static_wheel_load_n, top_speed_mps, voxel_m, step, and the run header of
+            :func:`scate_gym.provenance.run_header` (command, package versions, git commit,
+            machine).
         model: the network's ``state_dict``.
         train_state: optimiser and scheduler state, RNG states and loss history (resumable
             checkpoints only; ``None`` in a shipped one).

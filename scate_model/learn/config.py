@@ -2,7 +2,10 @@
 
 A training config file is a TOML table of :class:`TrainConfig` fields with a ``[model]``
 sub-table of :class:`ModelConfig` fields; unknown keys are rejected with a message naming them
-(``scate_gym.config.from_dict``). The committed configs live in ``benchmarks/configs/model/``.
+(``scate_gym.config.from_dict``). The shipped recipes, one per method, travel in the package
+(``scate_model/learn/configs/<method>.toml``, :data:`CONFIG_DIR`) and load by name:
+``load_train_config("nnpu")``. The defaults of :class:`TrainConfig` and :class:`ModelConfig`
+are the shipped ScaTE recipe, ``TrainConfig() == load_train_config("scate")``.
 """
 
 from __future__ import annotations
@@ -16,14 +19,62 @@ from pathlib import Path
 from typing import Any, Literal
 
 from scate_gym.config import from_dict, load_toml
-from scate_model.learn.neighbours import NUM_INPUT_FEATURES
 
-__all__ = ["METHODS", "ModelConfig", "TrainConfig", "load_train_config"]
+__all__ = [
+    "CONFIG_DIR",
+    "METHODS",
+    "NUM_INPUT_FEATURES",
+    "ModelConfig",
+    "TrainConfig",
+    "load_train_config",
+    "shipped_config_names",
+    "shipped_config_path",
+    "train_config_from_dict",
+]
 
 METHODS = ("scate", "svdd", "soft_svdd", "nnpu")
 """Classification methods: ScaTE (SVDD on positives + Sinkhorn clustering of unlabeled),
 Deep SVDD (one-class, positives only), soft-boundary Deep SVDD (radius R, nu) and nnPU
 (non-negative PU risk, sigmoid loss). All share the backbone and the regression heads."""
+
+CONFIG_DIR = Path(__file__).resolve().parent / "configs"
+"""The shipped training recipes, ``<method>.toml`` (package data: the same in a source checkout
+and in an installed wheel)."""
+
+NUM_INPUT_FEATURES = 3
+"""Input features per point (:func:`scate_model.learn.neighbours.input_features`): height above
+the lowest of its K neighbours, height relative to their mean, and their height spread (std)
+[m]; a fourth, the height above the local ground
+(:func:`scate_model.learn.neighbours.ground_height`), when ``ModelConfig.ground_cell_m > 0``."""
+
+
+def shipped_config_names(folder: str | Path = CONFIG_DIR) -> tuple[str, ...]:
+    """Names (file stems, sorted) of the ``*.toml`` configs in ``folder``."""
+    return tuple(sorted(p.stem for p in Path(folder).glob("*.toml")))
+
+
+def shipped_config_path(
+    name_or_path: str | Path, folder: str | Path = CONFIG_DIR, what: str = "training"
+) -> Path:
+    """The TOML file that ``name_or_path`` names: an existing file, or the stem of a shipped
+    config in ``folder`` (``"scate"`` -> ``folder/scate.toml``).
+
+    Raises:
+        FileNotFoundError: neither an existing file nor a shipped name; the message lists the
+            shipped names (``what`` says which kind of config, for the message).
+    """
+    path = Path(name_or_path)
+    if path.is_file():
+        return path
+    text = str(name_or_path)
+    if path.suffix != ".toml" and "/" not in text and "\\" not in text:
+        shipped = Path(folder) / f"{text}.toml"
+        if shipped.is_file():
+            return shipped
+    raise FileNotFoundError(
+        f"no {what} config {text!r}: give a TOML file or one of the shipped names "
+        f"{list(shipped_config_names(folder))}"
+    )
 
 
 @functools.cache
@@ -48,7 +99,9 @@ def _check_literals(obj: Any) -> None:
 
 @dataclass(frozen=True)
 class ModelConfig:
-    """Network shape.
+    """Network shape and classification recipe; the defaults are the shipped ScaTE recipe
+    (``scate_model/learn/configs/scate.toml``). The other methods' shipped recipes switch the
+    ScaTE-only options off (``load_train_config("svdd")`` etc.).
 
     ``widths`` are RandLA-Net's encoder ``d_out`` per level; each level sub-samples by
     ``sub_ratio``, so a cloud needs at least ``k_neighbours * sub_ratio ** len(widths)`` points.
@@ -59,36 +112,26 @@ class ModelConfig:
     k_neighbours: int = 16
     feature_dim: int = 32
     """d, the per-point feature the heads read."""
-    ground_cell_m: float = 0.0
+    ground_cell_m: float = 1.0
     """> 0 adds a fourth input feature per point: its height above the lowest point of the
     3 x 3 block of ``ground_cell_m`` grid cells (in x, y) around its own cell, i.e. above the
     local ground within at least one cell on every side
-    (:func:`scate_model.learn.neighbours.ground_height`). The three default features only see the
+    (:func:`scate_model.learn.neighbours.ground_height`). The three other features only see the
     K nearest neighbours, so the underside of a tree crown 4 m up looks locally like terrain;
-    this one does not. 0 (default, and every checkpoint before session 9): the three features
-    only."""
-    geometry_bias: bool = False
+    this one does not. 0: the three features only."""
+    geometry_bias: bool = True
     """A bias in the backbone's layers that read metres (the input features and the neighbour
     offsets). Without it, Linear + per-point LayerNorm is blind to the size of its input
-    (``LayerNorm(W a x) = LayerNorm(W x)`` for ``a > 0``, :class:`scate_model.learn.randlanet.SharedMLP`):
-    inputs that differ by a factor look alike (a 0.1 m and a 1 m step of the same shape), and a
-    fourth input much larger than the other three (``ground_cell_m``) gives nearly every point
-    the same input direction. Measured on the compact car (500 steps, the shipped ScaTE config
-    otherwise, AUROC on the ``val`` scene):
-
-    - ``ground_cell_m = 1`` without this bias: collapsed on seeds 0 and 1 (the CE at the
-      entropy of the Sinkhorn marginals from step 100 on), with the raw height and with
-      ``ground_squash_m = 1``; the suv's seed 0 too (stopped at 150 steps);
-    - this bias alone, three features: collapsed on seed 1 (the one seed tried);
-    - both (the shipped configs since session 9): 0.993 / 0.997 (seeds 0 / 1), against 0.963 /
-      0.969 for the three-feature network of session 8.
-
-    False: every checkpoint before session 9."""
-    ground_squash_m: float = 0.0
+    (``LayerNorm(W a x) = LayerNorm(W x)`` for ``a > 0``,
+    :class:`scate_model.learn.randlanet.SharedMLP`): inputs that differ by a factor look alike
+    (a 0.1 m and a 1 m step of the same shape), and a fourth input much larger than the other
+    three (``ground_cell_m``) gives nearly every point the same input direction; ScaTE runs with
+    ``ground_cell_m`` but without this bias collapsed (the CE at the entropy of the Sinkhorn
+    marginals)."""
+    ground_squash_m: float = 1.0
     """With ``ground_cell_m``: > 0 feeds ``tanh(h / ground_squash_m)`` instead of the height
     ``h`` itself: bounded, about linear below this height, so a 7 m tree top is not 200 times
-    a 3 cm ground ripple (the shipped configs: 1 m). With ``geometry_bias`` only the squashed
-    form was trained."""
+    a 3 cm ground ripple. With ``geometry_bias`` only the squashed form is trained."""
     state_dim: int = 3
     """Vehicle state concatenated to the point feature for regression: speed / top speed,
     cos and sin of the heading in the cloud's frame."""
@@ -97,67 +140,62 @@ class ModelConfig:
     """Dropout between the two layers of each regression head (the paper's heads)."""
     classifier_dropout: float = 0.0
     """Dropout in the classification head. The paper puts dropout in every head, but on the unit
-    sphere its noise dominated the SVDD distance (measured: the positives' mean d^2 was 0.4
-    with dropout on and the eval-mode embedding collapsed), so the default is none."""
+    sphere its noise dominates the SVDD distance (the positives' mean d^2 reached 0.4 with
+    dropout on and the eval-mode embedding collapsed), so the default is none."""
     embed_dim: int = 16
     """d_C, the classification embedding (unit-normalised)."""
     num_prototypes: int = 8
     """K, learnable prototypes the unlabeled embeddings are clustered onto (ScaTE)."""
-    temperature: float = 0.05
-    """tau of the posterior softmax and of the Sinkhorn-Knopp exponent (paper: 0.05)."""
+    temperature: float = 0.1
+    """tau of the posterior softmax, and of the Sinkhorn-Knopp exponent unless
+    ``code_temperature`` is set (the paper: 0.05 for both)."""
     sinkhorn_iters: int = 100
     """Upper bound on Sinkhorn-Knopp iterations; it stops early once the prototype marginals
     are within 0.1 % of n_u / K."""
-    code_temperature: float = 0.0
+    code_temperature: float = 0.05
     """Temperature of the Sinkhorn codes when different from ``temperature`` (0: the same).
-    SwAV uses sharper codes (0.05) than posteriors (0.1)."""
+    Sharper codes than posteriors, as SwAV (0.05 against 0.1)."""
     cluster_features: Literal["embedding", "backbone"] = "embedding"
     """What ScaTE clusters. The paper's eq. (5) writes the backbone feature x_j, but the SVDD
     term acts on the embedding g(x); clustering the same embedding (default) is what keeps it
     from collapsing. ``"backbone"`` clusters the normalised backbone feature instead, with
     prototypes of size ``feature_dim``."""
-    assignment: Literal["soft", "hard", "sampled"] = "hard"
-    """Sinkhorn codes used as CE targets: one-hot argmax (the paper's A in {0, 1}) or soft.
-    With soft codes at the posterior's own temperature the CE gradient vanishes wherever the
-    posterior is already balanced, collapse included (A = Q there); measured on the suv's train
-    data, CE rose to log K and every point scored the same. One-hot codes keep a sharpening
-    gradient."""
-    centre_prototype: bool = False
-    """ScaTE, an option: the positive centre C_p is also one of the K prototypes the unlabeled
-    points are clustered onto (with the share ``centre_share``; the other K - 1 are learned).
-    Default (the paper): K free prototypes, C_p only in the SVDD term. Measured on the suv
-    (train data, eval scene), one view: AUROC 0.89 after 250 steps but 0.19 after 600, the
-    obstacles filling C_p's share. With ``views = 2`` and soft codes (the shipped
-    ``benchmarks/configs/model/scate.toml``, 250 steps) the runs that do not collapse reach
-    0.958-0.984 on all three vehicles; half the seeds collapse, which ``scate-train
-    --restarts`` detects from the objective. Off by default (the paper's layout)."""
-    views: int = 1
-    """ScaTE, an option: 2 clusters two augmentations of each crop (another rotation, scale and
-    random sub-sampling of the same points) and takes the CE targets of one view from the
-    Sinkhorn codes of the other (SwAV's swapped prediction); 1 (default) as the paper. The
-    shipped ScaTE config uses 2, with ``centre_prototype``."""
+    assignment: Literal["soft", "hard", "sampled"] = "soft"
+    """Sinkhorn codes used as CE targets: soft (the Sinkhorn rows themselves), one-hot argmax
+    (``"hard"``, the paper's A in {0, 1}) or one-hot drawn from the rows (``"sampled"``). Soft
+    codes at the posterior's own temperature give no CE gradient wherever the posterior is
+    already balanced, collapse included (A = Q there); the shipped recipe pairs them with the
+    sharper ``code_temperature`` and two ``views``."""
+    centre_prototype: bool = True
+    """ScaTE: the positive centre C_p is also one of the K prototypes the unlabeled points are
+    clustered onto (with the share ``centre_share``; the other K - 1 are learned). False (the
+    paper's layout): K free prototypes, C_p only in the SVDD term. With a single view the
+    obstacles can fill C_p's share; the shipped recipe pairs it with ``views = 2``. Runs that
+    collapse are detected from the objective by ``scate-train --restarts``."""
+    views: int = 2
+    """ScaTE: 2 clusters two augmentations of each crop (another rotation, scale and random
+    sub-sampling of the same points) and takes the CE targets of one view from the Sinkhorn
+    codes of the other (SwAV's swapped prediction); 1 as the paper."""
     relabel_every: int = 0
     """ScaTE self-labelling as in SeLa (the paper's clustering reference), an option: a new
     label is drawn from the point's Sinkhorn row the first time it is seen and kept for this
     many steps, and the CE targets are the stored labels; 0 (default) takes the codes from the
-    batch itself. Measured on the suv's train data (250 steps): with stored labels the initial,
-    nearly identical embeddings got random labels the network could not fit, CE stayed at the
-    entropy of the shares and the embedding collapsed onto C_p; the default did not collapse."""
+    batch itself. With stored labels the initial, nearly identical embeddings get random labels
+    the network cannot fit, CE stays at the entropy of the shares and the embedding collapses
+    onto C_p."""
     freeze_prototypes: bool = False
     """ScaTE, an option: the K (or K - 1) free prototypes stay at their random initial unit
     vectors instead of being learned. Learned prototypes can gather so that one point of the
-    sphere has the posterior of the Sinkhorn marginals (measured: the CE settles at the
-    entropy of the marginals, every embedding on that point, the collapse); fixed random
-    prototypes in ``embed_dim`` dimensions are nearly orthogonal to C_p, so with
-    ``centre_prototype`` the positives, held at C_p by the SVDD term, cannot share the
-    unlabeled points' posterior and the network has to tell them apart. Measured with the
-    shipped config + this option (seed 0): no collapse (CE about 1.0), but the embedding
-    separates little: AUROC 0.789 / 0.829 / 0.460 (compact car / suv / 6x6). Off by default."""
+    sphere has the posterior of the Sinkhorn marginals (the CE settles at the entropy of the
+    marginals, every embedding on that point: the collapse); fixed random prototypes in
+    ``embed_dim`` dimensions are nearly orthogonal to C_p, so with ``centre_prototype`` the
+    positives, held at C_p by the SVDD term, cannot share the unlabeled points' posterior. It
+    prevents the collapse but the embedding then separates the classes little. Off by
+    default."""
     prototype_freeze_steps: int = 0
     """ScaTE, an option: the learned prototypes get no update for this many first steps (SwAV
     freezes its prototypes during the first epoch), so that the embedding spreads against the
-    random ones before they can gather; 0 (default): learned from step 0. Trained once (suv,
-    seed 0, 100 steps frozen: final objective 1.147, below a collapse's 1.666), not evaluated."""
+    random ones before they can gather; 0 (default): learned from step 0."""
     centre_share: float = 0.5
     """With ``centre_prototype``: the share of the unlabeled points Sinkhorn assigns to C_p
     (the other K - 1 prototypes split the rest equally). Plain equipartition (1 / K) would push
@@ -170,35 +208,30 @@ class ModelConfig:
     where the positives end; 0 keeps R^2 = 2 (the hemisphere around C_p). soft_svdd uses its
     own learned R either way."""
     svdd_embedding: Literal["unit", "euclidean"] = "unit"
-    """svdd and soft_svdd: the classification embedding. ``"unit"`` (every checkpoint before
-    session 12) is ScaTE's head, two linear layers with biases and a unit-normalised output.
-    That head admits Deep SVDD's trivial solution (Ruff et al. 2018, Prop. 2): a bias, or a
-    rank-one last layer, which the normalisation makes exact, maps every point onto one spot
-    near C_p. Measured on the session-11 suv soft_svdd checkpoint (eval scene): the 5th-95th
-    percentiles of every class's d^2 from C_p within 3.5e-4 - 3.8e-4, AUROC 0.115.
-    ``"euclidean"`` is Ruff et al.'s network: both head layers without a bias, no
+    """svdd and soft_svdd: the classification embedding. ``"unit"`` is ScaTE's head, two linear
+    layers with biases and a unit-normalised output. That head admits Deep SVDD's trivial
+    solution (Ruff et al. 2018, Prop. 2): a bias, or a rank-one last layer, which the
+    normalisation makes exact, maps every point onto one spot near C_p. ``"euclidean"`` (the
+    shipped SVDD recipes) is Ruff et al.'s network: both head layers without a bias, no
     normalisation, C_p the mean embedding of the first batch's positives with components
-    below 0.1 in size pushed out to +-0.1. It does not stop the collapse everywhere (session
-    12, Table I): the backbone's LayerNorm still feeds the head a constant, and two of the six
-    retrained SVDD runs rank the obstacles above the terrain."""
-    score_midpoint: Literal["positives", "otsu"] = "positives"
+    below 0.1 in size pushed out to +-0.1. It does not rule the collapse out: the backbone's
+    LayerNorm can still feed the head a constant."""
+    score_midpoint: Literal["positives", "otsu"] = "otsu"
     """scate and svdd with ``score = "radius"``: where the score is 0.5 (the traversable
-    threshold). ``"positives"`` (every checkpoint before session 12): the sphere holding
-    ``radius_quantile`` of the training positives' embeddings. ``"otsu"``: after that, R^2 is
-    rescaled so that 0.5 falls at Otsu's threshold of the scores of *every* point of whole
-    training tiles, the unlabeled ones included (:func:`scate_model.learn.calibrate.otsu_radius2`):
-    the split that best separates the vehicle's own training cloud into two groups of scores.
-    A monotone change of the score: the ranking, hence AUROC, is the same. Chosen on the val
-    scene among seven label-free rules (session 12, on the session-11 ScaTE checkpoints;
-    ``benchmarks/diag_midpoint_rules.py``): mean TPR 0.890 / 0.929 / 0.934 (compact car /
-    suv / 6x6) against 0.887 / 0.928 / 0.912 with ``"positives"``."""
+    threshold). ``"positives"``: the sphere holding ``radius_quantile`` of the training
+    positives' embeddings. ``"otsu"``: after that, R^2 is rescaled so that 0.5 falls at Otsu's
+    threshold of the scores of *every* point of whole training tiles, the unlabeled ones
+    included (:func:`scate_model.learn.calibrate.otsu_radius2`): the split that best separates
+    the vehicle's own training cloud into two groups of scores. A monotone change of the
+    score: the ranking, hence AUROC, is the same. ``scate-diag thresholds`` compares it with
+    other label-free rules on a labelled dataset."""
     score: Literal["radius", "cosine", "posterior"] = "radius"
     """Normal score from the squared distance d2 of the unit embedding to the centre:
     ``"radius"`` is 2 ** (-d2 / R2), 0.5 on the sphere of radius R (R2 from
     ``radius_quantile``, or 2, for scate and svdd; the learned R for soft_svdd); ``"cosine"`` is
     (1 + cos) / 2 = 1 - d2 / 4; ``"posterior"`` (scate only) is the softmax posterior of C_p
-    among C_p and the prototypes (measured on the suv's 600-step model: AUROC 0.08, worse than
-    the distance). nnPU's score is its sigmoid output whatever this says."""
+    among C_p and the prototypes (it ranks worse than the distance). nnPU's score is its
+    sigmoid output whatever this says."""
 
     def __post_init__(self) -> None:
         if not self.widths or any(w < 2 or w % 2 for w in self.widths):
@@ -245,10 +278,11 @@ class ModelConfig:
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """One training run. Lengths in points, steps in optimiser steps."""
+    """One training run. Lengths in points, steps in optimiser steps. The defaults are the
+    shipped ScaTE recipe (``load_train_config("scate")``)."""
 
     method: Literal["scate", "svdd", "soft_svdd", "nnpu"] = "scate"
-    steps: int = 800
+    steps: int = 500
     batch_size: int = 4
     crop_points: int = 4096
     """Points per crop: the nearest ``crop_points`` to a centre drawn on the driven path."""
@@ -275,10 +309,8 @@ class TrainConfig:
     """scate and svdd: the SVDD term is off for this many steps and C_p is fixed only after them,
     at the normalised mean embedding of that step's positives (Ruff et al. 2018 fix the centre
     after pre-training, not at initialisation). 0 (default): C_p from the first batch and SVDD
-    from step 0. Measured with the two-view config (``scate_2v.toml`` + 100 warm-up steps, seed
-    0): the clustering collapses without any SVDD term too (compact car: CE within 0.006 of
-    log K from step 50 on), and the eval AUROCs were 0.249
-    (compact car) and 0.549 (6x6), against 0.428 and 0.477 without the warm-up: no help."""
+    from step 0. With the two-view ScaTE recipe the clustering can collapse during the
+    warm-up, without any SVDD term (the CE at log K)."""
     class_prior: float = 0.5
     """nnpu: pi, the class prior of positives among unlabeled points (paper: 0.5)."""
     nnpu_beta: float = 0.0
@@ -288,8 +320,7 @@ class TrainConfig:
     ema_decay: float = 0.0
     """Exponential moving average of the weights (Polyak averaging), updated after every
     step with this decay; the checkpoint holds the average. 0 (default): the last weights.
-    Clustering objectives drift from step to step (measured: the two-view ScaTE went from
-    AUROC 0.98 to 0.47 between steps 250 and 300), and the average smooths that drift."""
+    Clustering objectives can drift from step to step; the average smooths that drift."""
     model: ModelConfig = field(default_factory=ModelConfig)
 
     def __post_init__(self) -> None:
@@ -309,7 +340,9 @@ class TrainConfig:
         if self.model.score_midpoint == "otsu" and self.method not in ("scate", "svdd"):
             raise ValueError(
                 f"score_midpoint 'otsu' is for scate and svdd, not {self.method!r} (soft_svdd "
-                "learns its radius, nnpu's 0.5 is its own)"
+                "learns its radius, nnpu's 0.5 is its own); ModelConfig's defaults are the "
+                f"ScaTE recipe: load_train_config({self.method!r}) gives the shipped "
+                f"{self.method} recipe, or set score_midpoint = 'positives'"
             )
         if not 0 < self.class_prior < 1:
             raise ValueError(f"class_prior must be in (0, 1), got {self.class_prior}")
@@ -336,8 +369,16 @@ def train_config_from_dict(data: dict[str, Any], where: str = "TrainConfig") -> 
     return from_dict(TrainConfig, data, where=where)
 
 
-def load_train_config(path: str | Path, **overrides: Any) -> TrainConfig:
-    """Read a TOML training config; ``overrides`` (e.g. ``method="svdd"``) win over the file."""
-    data = load_toml(Path(path))
+def load_train_config(name_or_path: str | Path, **overrides: Any) -> TrainConfig:
+    """Read a training config: a shipped recipe by name (``"scate"``, ``"svdd"``,
+    ``"soft_svdd"``, ``"nnpu"``: :func:`shipped_config_names`) or a TOML file;
+    ``overrides`` that are not None (e.g. ``method="svdd"``) win over the file.
+
+    Raises:
+        FileNotFoundError: neither a file nor a shipped name (the message lists the names).
+        ValueError: an unknown key or a bad value (the message names it).
+    """
+    path = shipped_config_path(name_or_path)
+    data = load_toml(path)
     data.update({k: v for k, v in overrides.items() if v is not None})
     return train_config_from_dict(data, where=str(path))

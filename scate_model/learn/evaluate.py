@@ -35,7 +35,8 @@ import numpy as np
 import torch
 from scipy.stats import rankdata
 
-from scate_gym.collect.dataset import atomic_write_bytes
+from scate_gym.io import atomic_write_bytes
+from scate_gym.progress import progress_bar
 from scate_gym.semantics import SemanticClass
 from scate_model.learn.data import TrainingData
 from scate_model.learn.losses import gaussian_nll
@@ -168,12 +169,12 @@ def evaluate(
 
     ``ref_speed_mps`` (heading 0, i.e. +x) is the state of the per-point force map of fig. 6(c).
     """
-    from tqdm.auto import tqdm
-
     xyz, sem, score, force = [], [], [], []
     nll, err, cover = [], [], []
     wheels = predictor.num_wheels
-    for i in tqdm(range(len(data.tiles)), disable=not progress, desc="eval tiles"):
+    bar = progress_bar(len(data.tiles), "eval tiles", "tile", enabled=progress)
+    for i in range(len(data.tiles)):
+        bar.update(1)
         tile = data.tiles[i]
         core = data.dataset.load_tile(i)["core"]
         if core.sum() == 0 or len(tile.points) < predictor.min_points:
@@ -213,6 +214,7 @@ def evaluate(
             nll.append(gaussian_nll(mu, sd, t).numpy())
             err.append(torch.abs(mu - t).numpy())
             cover.append((torch.abs(mu - t) <= sd).numpy())
+    bar.close()
     pred = CloudPrediction(
         np.concatenate(xyz), np.concatenate(sem), np.concatenate(score), np.concatenate(force)
     )

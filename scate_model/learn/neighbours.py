@@ -7,20 +7,15 @@ batch (:func:`collate`).
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 import torch
 from scipy.ndimage import minimum_filter
 from scipy.spatial import cKDTree
 
+from scate_model.learn.config import ModelConfig
 from scate_model.learn.randlanet import Levels
 
-if TYPE_CHECKING:  # config imports this module (NUM_INPUT_FEATURES)
-    from scate_model.learn.config import ModelConfig
-
 __all__ = [
-    "NUM_INPUT_FEATURES",
     "CloudLevels",
     "build_levels",
     "collate",
@@ -28,12 +23,6 @@ __all__ = [
     "input_features",
     "levels_for",
 ]
-
-NUM_INPUT_FEATURES = 3
-"""Input features per point: height above the lowest of its K neighbours, height relative to
-their mean, and their height spread (std) [m]; a fourth, the height above the local ground
-(:func:`ground_height`), when ``ModelConfig.ground_cell_m > 0``."""
-
 
 class CloudLevels:
     """Indices of one cloud (numpy int64), see :class:`scate_model.learn.randlanet.Levels`."""

@@ -242,8 +242,8 @@ class Predictor:
         """:meth:`wheel_force` of ``cell_features[rows]`` without gathering them: ``cell_features
         (U, d)`` the distinct features (the map cells the rollouts touch), ``rows (M,)`` int64
         into them, the rest as :meth:`wheel_force`. The head's feature half is computed once per
-        cell and wheel (:meth:`~scate_model.learn.model.ScaTENet.regress_cells`), so the cost per row
-        does not grow with ``d``."""
+        cell and wheel (:meth:`~scate_model.learn.model.ScaTENet.regress_cells`), so the cost per
+        row does not grow with ``d``."""
         state = self._state(speed_mps, heading_rad, cell_features.dtype)
         return self._per_wheel(
             wheel,

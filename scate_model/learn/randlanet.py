@@ -210,7 +210,7 @@ class RandLANet(nn.Module):
         geometry_bias: a bias in the input layer and in each block's first position encoding,
             the layers that read metres (input features, neighbour offsets and distances), so
             that they see the size of the geometry and not only its direction
-            (:class:`SharedMLP`); False: the layout of every checkpoint before session 9.
+            (:class:`SharedMLP`); False: no bias in those layers.
     """
 
     def __init__(

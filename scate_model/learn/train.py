@@ -37,7 +37,9 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from scate_gym.collect.dataset import atomic_write_bytes
+from scate_gym.io import atomic_write_bytes
+from scate_gym.progress import progress_bar
+from scate_gym.provenance import run_header
 from scate_model.learn.calibrate import otsu_radius2, score_quantile_meta
 from scate_model.learn.checkpoint import (
     Checkpoint,
@@ -376,10 +378,11 @@ def calibrate_radius(
     return float(r2)
 
 
-def _meta(data: TrainingData, step: int) -> dict[str, Any]:
-    import scate_gym
-
+def _meta(data: TrainingData, step: int, header: dict[str, Any]) -> dict[str, Any]:
+    """A checkpoint's metadata: the run ``header`` (:func:`~scate_gym.provenance.run_header`),
+    the dataset it was trained on and the normalisation constants."""
     return {
+        **header,
         "vehicle": data.manifest["vehicle"],
         "scene": data.manifest["config"]["scene"],
         "dataset": {"folder": str(data.folder), "manifest_sha256": manifest_hash(data.manifest)},
@@ -389,7 +392,6 @@ def _meta(data: TrainingData, step: int) -> dict[str, Any]:
         "top_speed_mps": data.top_speed_mps,
         "voxel_m": data.voxel_m,
         "step": step,
-        "package_version": scate_gym.__version__,
     }
 
 
@@ -430,7 +432,7 @@ def plot_losses(history: list[list[float]], path: Path, title: str) -> None:
 
 def final_objective(losses_csv: str | Path, window: int = 50) -> float:
     """Mean classification objective (``cls`` column: SVDD + clustering CE for scate, the
-    non-negative PU risk for nnpu since session 14, the loss before) over the
+    non-negative PU risk for nnpu, the method's own loss otherwise) over the
     last ``window`` steps of a run's ``losses.csv``; what ``scate-train --restarts`` minimises.
 
     Raises:
@@ -477,8 +479,7 @@ def train(
     Raises:
         CheckpointError: ``out_dir`` holds a run with another config or dataset.
     """
-    from tqdm.auto import tqdm
-
+    header = run_header(packages=("torch", "numpy"))
     out = Path(out_dir) if out_dir is not None else None
     data_hash = manifest_hash(data.manifest)
     seeds = torch.randint(0, 2**62, (2,), generator=generator).tolist()
@@ -533,13 +534,14 @@ def train(
             if ema is not None:
                 state["ema"] = {k: v.detach().cpu().clone() for k, v in ema.items()}
         model_state = {k: v.detach().cpu().clone() for k, v in net.state_dict().items()}
-        return Checkpoint(config, _meta(data, step), model_state, state)
+        return Checkpoint(config, _meta(data, step, header), model_state, state)
 
-    bar = tqdm(
-        total=config.steps,
+    bar = progress_bar(
+        config.steps,
+        f"{config.method} {data.vehicle_name}",
+        "step",
+        enabled=progress,
         initial=start,
-        disable=not progress,
-        desc=f"{config.method} {data.vehicle_name}",
     )
     try:
         for step in range(start, config.steps):

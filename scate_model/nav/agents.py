@@ -58,7 +58,8 @@ _SAFE_ACTION = np.array([-1.0, 0.0], dtype=np.float32)
 
 
 def load_predictor(checkpoint: str | Path, vehicle: str) -> TraversabilityPredictor:
-    """``scate_model.learn.predictor.Predictor.from_checkpoint(checkpoint)``, checked for ``vehicle``.
+    """``scate_model.learn.predictor.Predictor.from_checkpoint(checkpoint)``, checked for
+    ``vehicle``.
 
     Raises:
         ImportError: ``scate_model.learn.predictor`` is not available.
@@ -83,10 +84,8 @@ def load_predictor(checkpoint: str | Path, vehicle: str) -> TraversabilityPredic
 DEFAULT_CONTACT_SHARE = 0.99
 """The ``contact_share`` an :class:`SMPPIAgent` calibrates its threshold on by default: a cell
 is traversable where it scores at least as high as 99 % of the vehicle's own wheel contacts
-(the 1 % quantile: 0.225 compact car, 0.228 suv, 0.195 6x6 with the shipped session-14
-checkpoints; the compact car's was 0.398 with session 13's; 0.053 / 0.037 / 0.221 with
-session 12's, 0.030 / 0.021 / 0.458 with session 11's,
-0.029 / 0.250 / 0.258 with session 9's)."""
+(the 1 % quantile, ``Predictor.from_checkpoint(path).positive_score_quantile(0.01)``: 0.225
+compact car, 0.228 suv, 0.195 6x6 with the shipped ScaTE checkpoints)."""
 
 
 def _auto_contact_share(

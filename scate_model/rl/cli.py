@@ -4,20 +4,31 @@ Examples::
 
     scate-rl train --algo ppo --vehicle suv --scenes random --steps 500000 --out runs/ppo_suv
     scate-rl eval --policy runs/ppo_suv --vehicle suv --scenes random,scenario_1 --episodes 20
+    scate-rl ship runs/ppo_suv --method rl_ppo
 
-``train`` resumes an interrupted run when given the same arguments (``--steps`` may grow).
+``train`` resumes an interrupted run when given the same arguments (``--steps`` may grow);
+``--config`` takes a TOML file or a shipped config (``rl_ppo``, ``rl_ppo_scate``). ``ship``
+copies a finished run into the shipped policies, ``scate_model/policies/<method>/<vehicle>/``
+(:func:`ship_policy`).
 """
 
 from __future__ import annotations
 
 import argparse
+import re
+import shutil
 import sys
 from pathlib import Path
 from typing import Any
 
 from gymnasium.error import DependencyNotInstalled
 
-__all__ = ["main"]
+from scate_model.learn.config import shipped_config_names, shipped_config_path
+
+__all__ = ["CONFIG_DIR", "SHIPPED_FILES", "main", "ship_policy"]
+
+CONFIG_DIR = Path(__file__).resolve().parent / "configs"
+"""The shipped RL training configs, ``<name>.toml`` (package data), for ``--config NAME``."""
 
 _INSTALL = 'pip install "scate-gym[rl]"'
 
@@ -27,6 +38,65 @@ def _require_sb3() -> None:
         import stable_baselines3  # noqa: F401
     except ImportError as exc:
         raise DependencyNotInstalled(f"scate-rl needs stable-baselines3: {_INSTALL}") from exc
+
+
+SHIPPED_FILES = ("manifest.json", "policy.zip", "train.csv", "eval.csv", "learning_curve.png")
+"""What :func:`ship_policy` copies from a run folder (those present; ``policy.zip`` and
+``manifest.json`` must be); the resumable ``checkpoints/`` stay in the run folder."""
+
+
+def ship_policy(run: str | Path, method: str, root: str | Path | None = None) -> Path:
+    """Copy the finished ``scate-rl train`` run folder ``run`` into ``root/<method>/<vehicle>/``
+    (``root`` default: :data:`scate_model.rl.agent.DEFAULT_POLICY_ROOT`, the shipped policies)
+    and return that folder. The copy holds :data:`SHIPPED_FILES`, its ``policy.zip`` without
+    optimizer moments (:func:`scate_model.rl.train.slim_policy`), and is loaded once as an
+    :class:`~scate_model.rl.agent.RLAgent` before it replaces a folder already there: a copy
+    that does not load leaves the shipped policy as it was.
+
+    Raises:
+        ValueError: ``method`` is not a plain name, or ``run`` is not a finished run (its
+            manifest's status is not ``done`` or it has no ``policy.zip``).
+        scate_model.rl.agent.PolicyNotFoundError: ``run`` has no manifest.
+    """
+    from scate_gym.vehicle import load_vehicle
+    from scate_model.rl.agent import DEFAULT_POLICY_ROOT, POLICY_FILE, RLAgent, read_manifest
+    from scate_model.rl.train import slim_policy
+
+    if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", method):
+        raise ValueError(
+            f"--method must be a plain policy name (letters, digits, _ . -), got {method!r}"
+        )
+    run = Path(run)
+    manifest = read_manifest(run)
+    if manifest.get("status") != "done" or not (run / POLICY_FILE).is_file():
+        raise ValueError(
+            f"{run} is not a finished run (status {manifest.get('status')!r}, "
+            f"{POLICY_FILE} {'present' if (run / POLICY_FILE).is_file() else 'missing'}): "
+            "rerun its 'scate-rl train' command to finish it"
+        )
+    vehicle = manifest["vehicle"]["name"]
+    dest = Path(root if root is not None else DEFAULT_POLICY_ROOT) / method / vehicle
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    staging = dest.with_name(f".{vehicle}.ship")
+    old = dest.with_name(f".{vehicle}.old")
+    for leftover in (staging, old):
+        shutil.rmtree(leftover, ignore_errors=True)
+    staging.mkdir()
+    try:
+        for name in SHIPPED_FILES:
+            if (run / name).is_file():
+                shutil.copy2(run / name, staging / name)
+        slim_policy(staging)
+        # it loads: the manifest, the observation layout and the model agree
+        RLAgent(staging, vehicle=load_vehicle(vehicle))
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    if dest.exists():
+        dest.rename(old)
+    staging.rename(dest)
+    shutil.rmtree(old, ignore_errors=True)
+    return dest
 
 
 def _scenes(text: str) -> list[str]:
@@ -67,9 +137,9 @@ def _parser() -> argparse.ArgumentParser:
     )
     tr.add_argument(
         "--config",
-        type=Path,
         default=None,
-        help="TOML file of more TrainConfig fields (flags given here override it)",
+        help="TrainConfig fields: a TOML file or a shipped config "
+        f"{list(shipped_config_names(CONFIG_DIR))} (flags given here override it)",
     )
     tr.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -86,6 +156,16 @@ def _parser() -> argparse.ArgumentParser:
     )
     ev.add_argument("--json", type=Path, default=None, help="also write the results as JSON")
     ev.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    sh = sub.add_parser("ship", help="copy a finished run into the shipped policies")
+    sh.add_argument("run", type=Path, help="finished 'scate-rl train' run folder")
+    sh.add_argument("--method", required=True, help="policy name, e.g. rl_ppo or rl_ppo_scate")
+    sh.add_argument(
+        "--root",
+        type=Path,
+        default=None,
+        help="policy root to write into (default: the package's scate_model/policies)",
+    )
     return ap
 
 
@@ -93,7 +173,9 @@ def _train(args: argparse.Namespace) -> int:
     from scate_gym.config import load_toml
     from scate_model.rl.train import make_train_config, train
 
-    data: dict[str, Any] = load_toml(args.config) if args.config is not None else {}
+    data: dict[str, Any] = {}
+    if args.config is not None:
+        data = load_toml(shipped_config_path(args.config, CONFIG_DIR, what="RL training"))
     flags = {
         "algo": args.algo,
         "vehicle": args.vehicle,
@@ -121,8 +203,7 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _eval(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
+    from scate_gym.progress import progress_bar
     from scate_gym.vehicle import load_vehicle
     from scate_model.rl.agent import RLAgent
     from scate_model.rl.train import evaluate
@@ -132,12 +213,8 @@ def _eval(args: argparse.Namespace) -> int:
     vehicle = load_vehicle(args.vehicle)
     agent = RLAgent(args.policy, vehicle=vehicle)
     lidar = args.lidar or agent.manifest["config"]["lidar"]
-    bar = tqdm(
-        total=args.episodes * len(args.scenes),
-        unit="episode",
-        desc="eval",
-        disable=args.no_progress,
-        dynamic_ncols=True,
+    bar = progress_bar(
+        args.episodes * len(args.scenes), "eval", "episode", enabled=not args.no_progress
     )
     try:
         results = evaluate(
@@ -176,12 +253,16 @@ def _eval(args: argparse.Namespace) -> int:
             )
         )
     if args.json is not None:
-        from scate_model.rl.train import write_json_atomic
+        from scate_gym.io import atomic_write_json
+        from scate_gym.provenance import run_header, sha256_file
+        from scate_model.rl.agent import policy_file
 
-        write_json_atomic(
+        atomic_write_json(
             args.json,
             {
+                **run_header(packages=("stable-baselines3", "torch", "pybullet")),
                 "policy": str(args.policy),
+                "policy_sha256": sha256_file(policy_file(args.policy)),
                 "vehicle": vehicle.name,
                 "split": args.split,
                 "lidar": lidar,
@@ -194,11 +275,19 @@ def _eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _ship(args: argparse.Namespace) -> int:
+    dest = ship_policy(args.run, args.method, root=args.root)
+    size = sum(f.stat().st_size for f in dest.iterdir())
+    print(f"shipped {dest} ({size / 1e6:.2f} MB)")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    commands = {"train": _train, "eval": _eval, "ship": _ship}
     try:
         _require_sb3()
-        return _train(args) if args.command == "train" else _eval(args)
+        return commands[args.command](args)
     except (ValueError, FileNotFoundError, DependencyNotInstalled) as exc:
         print(f"scate-rl {args.command}: error: {exc}", file=sys.stderr)
         return 2

@@ -84,12 +84,15 @@ class ScateChannels:
             raise ValueError(f"perception_every must be >= 1, got {perception_every}")
         if not (math.isfinite(force_full_scale) and force_full_scale > 0):
             raise ValueError(f"force_full_scale must be > 0, got {force_full_scale!r}")
+        self.checkpoint: Path | None = None
+        """The checkpoint file the predictor was loaded from (``None``: a predictor given)."""
         if predictor is None:
             from scate_model.learn.shipped import require_checkpoint
             from scate_model.nav.agents import load_predictor
 
             path = require_checkpoint(vehicle.name, model, checkpoint)
             predictor = load_predictor(path, vehicle.name)
+            self.checkpoint = Path(path)
         if predictor.vehicle != vehicle.name or predictor.num_wheels != vehicle.num_wheels:
             raise ValueError(
                 f"predictor is for {predictor.vehicle!r} ({predictor.num_wheels} wheels), "

@@ -121,14 +121,18 @@ def test_drive_policy_rejects_bad_combinations(capsys) -> None:
         main(["--policy", "fastest"])
     assert "invalid choice: 'fastest'" in capsys.readouterr().err
     cases = {
-        ("--policy", "geometric", "--checkpoint", "x.pt"): "--checkpoint is for the learned methods",
+        ("--policy", "geometric", "--checkpoint", "x.pt"): (
+            "--checkpoint is for the learned methods"
+        ),
         ("--checkpoint", "x.pt"): "--checkpoint is for the learned methods",
         ("--policy", "oracle", "--lidar", "none"): "drop --lidar none",
         ("--samples", "8"): "--samples is for the SMPPI policies",
         ("--policy", "geometric", "--horizon", "0"): "--horizon must be >= 1",
         ("--max-steps", "0"): "--max-steps must be >= 1",
         ("--policy", "geometric", "--png", "x.jpg"): "--png needs a .png path",
-        ("--policy", "oracle", "--contact-share", "0.9"): "--contact-share is for the learned methods",
+        ("--policy", "oracle", "--contact-share", "0.9"): (
+            "--contact-share is for the learned methods"
+        ),
         ("--policy", "scate", "--contact-share", "1.5"): "--contact-share must be 'auto'",
         ("--policy", "scate", "--contact-share", "high"): "--contact-share must be 'auto'",
     }

@@ -14,10 +14,10 @@ from scate_gym.observations import (
     VECTOR_FIELDS,
     BevEncoder,
     BevObservation,
-    _level_rotation,
     layout_diff,
     make_bev_config,
 )
+from scate_gym.rotation import level_rotation
 from tests.conftest import grid, make_terrain
 
 LO, HI = -3.0, 3.0
@@ -87,7 +87,7 @@ def test_levelling_undoes_roll_and_pitch() -> None:
     xs, ys = np.meshgrid(np.arange(-6.0, 20.0, 0.5) + 0.25, np.arange(-10.0, 10.0, 0.5) + 0.25)
     heading = np.column_stack([xs.ravel(), ys.ravel(), np.full(xs.size, -1.5)])
     roll, pitch = 0.15, -0.2
-    chassis = heading @ _level_rotation(roll, pitch)  # rows times R = R^T p: heading -> chassis
+    chassis = heading @ level_rotation(roll, pitch)  # rows times R = R^T p: heading -> chassis
     obs = _raw_obs(np.zeros((0, 3)), roll=roll, pitch=pitch)
     obs["points"] = chassis.astype(np.float32)
     obs["mask"] = np.ones(len(chassis), np.int8)

@@ -10,8 +10,9 @@ import pickle
 import numpy as np
 import pytest
 
-from scate_gym.lidar import Lidar, LidarConfig, _rpy_matrix, make_lidar_config
+from scate_gym.lidar import Lidar, LidarConfig, make_lidar_config
 from scate_gym.raycast import HULL_MARGIN_M, HeightfieldScene, ellipsoid_hull_planes
+from scate_gym.rotation import rpy_matrix
 from scate_gym.semantics import NO_HIT, SemanticClass
 from scate_gym.terrain import Obstacle, Pose2D, Terrain, generate, load_scene
 from scate_gym.vehicle import load_vehicle
@@ -48,7 +49,7 @@ def sensor_poses(terrain: Terrain, count: int, seed: int) -> list[tuple[np.ndarr
             continue
         origin = np.array([x, y, float(terrain.height_at(x, y)) + 1.8])
         tilt = rng.normal(0.0, 0.05, 2)
-        poses.append((origin, _rpy_matrix(tilt[0], tilt[1], rng.uniform(-math.pi, math.pi))))
+        poses.append((origin, rpy_matrix(tilt[0], tilt[1], rng.uniform(-math.pi, math.pi))))
     return poses
 
 

@@ -126,7 +126,7 @@ def _top_above_ground_m(terrain: Terrain, o: Obstacle) -> float:
 
 
 def test_eval_scene_obstacles_are_mostly_low() -> None:
-    """Since session 10 the eval scene is made hard on purpose: most obstacles stand at most
+    """The eval scene is made hard on purpose: most obstacles stand at most
     0.8 m above the ground (rocks, stumps, low bushes), as tall as its small domes, so that the
     height above the ground alone does not separate them."""
     terrain = _shipped("eval")
@@ -142,9 +142,9 @@ def test_eval_scene_obstacles_are_mostly_low() -> None:
 
 
 def test_train_scene_has_low_obstacles() -> None:
-    """Since session 11 the train scene holds low obstacles too (rocks, stumps, low bushes at
-    most 0.8 m above the ground), so that the unlabeled data the vehicle collects shows what the
-    eval scene asks about; the session-10 layout had 31 of them among 290 primitives."""
+    """The train scene holds low obstacles too (rocks, stumps, low bushes at most 0.8 m above
+    the ground), so that the unlabeled data the vehicle collects shows what the eval scene asks
+    about."""
     terrain = _shipped("train")
     tops = np.array([_top_above_ground_m(terrain, o) for o in terrain.obstacles])
     low = tops <= 0.8

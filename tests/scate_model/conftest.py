@@ -14,8 +14,37 @@ from scate_gym.semantics import SemanticClass
 from scate_gym.vehicle import load_vehicle
 from scate_model.learn.config import ModelConfig, TrainConfig
 
-TINY_MODEL = ModelConfig(widths=(8, 16, 32), k_neighbours=8, feature_dim=16, embed_dim=8)
+TINY_MODEL = ModelConfig(
+    widths=(8, 16, 32),
+    k_neighbours=8,
+    feature_dim=16,
+    embed_dim=8,
+    # the paper's single-view ScaTE, three input features (ModelConfig's defaults are the
+    # shipped two-view recipe): valid for every method, and what the tests were written for
+    temperature=0.05,
+    code_temperature=0.0,
+    assignment="hard",
+    views=1,
+    centre_prototype=False,
+    ground_cell_m=0.0,
+    ground_squash_m=0.0,
+    geometry_bias=False,
+    score_midpoint="positives",
+)
 """Three levels, 8 neighbours: clouds need 8 * 4**3 = 512 points."""
+
+
+def tiny_config_toml(steps: int = 3) -> str:
+    """A training config file's text: ``steps`` steps of 2 crops of 1024 points, the
+    :data:`TINY_MODEL` network (every field that differs from ModelConfig's defaults)."""
+    default = ModelConfig()
+    lines = [f"steps = {steps}", "batch_size = 2", "crop_points = 1024", "[model]"]
+    for f in dataclasses.fields(ModelConfig):
+        value = getattr(TINY_MODEL, f.name)
+        if value != getattr(default, f.name):
+            text = json.dumps(list(value) if isinstance(value, tuple) else value)
+            lines.append(f"{f.name} = {text}")
+    return "\n".join(lines) + "\n"
 
 
 def tiny_config(method: str = "scate", **kwargs) -> TrainConfig:

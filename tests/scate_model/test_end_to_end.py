@@ -24,7 +24,7 @@ from scate_model.learn.evaluate import evaluate
 from scate_model.learn.predictor import Predictor
 from scate_model.learn.train import train
 from tests.scate_gym.collect.conftest import SMALL_SCENE
-from tests.scate_model.conftest import TINY_MODEL, tiny_config
+from tests.scate_model.conftest import TINY_MODEL, tiny_config, tiny_config_toml
 
 
 @pytest.fixture(scope="module")
@@ -63,10 +63,7 @@ def test_tiny_end_to_end_run_separates_obstacles(small_dataset: Path) -> None:
 
 def test_train_and_eval_commands(small_dataset: Path, tmp_path: Path, capsys) -> None:
     config = tmp_path / "c.toml"
-    config.write_text(
-        "steps = 3\nbatch_size = 2\ncrop_points = 1024\n"
-        "[model]\nwidths = [8, 16, 32]\nk_neighbours = 8\nfeature_dim = 16\nembed_dim = 8\n"
-    )
+    config.write_text(tiny_config_toml())
     ckpt = tmp_path / "ck" / "nnpu.pt"
     argv = ["--data", str(small_dataset), "--method", "nnpu", "--out", str(ckpt)]
     assert train_cli.main([*argv, "--config", str(config), "--quiet"]) == 0
@@ -96,10 +93,7 @@ def test_train_restarts_keep_the_lowest_final_objective(small_dataset: Path, tmp
     from scate_model.learn.train import final_objective
 
     config = tmp_path / "c.toml"
-    config.write_text(
-        "steps = 3\nbatch_size = 2\ncrop_points = 1024\n"
-        "[model]\nwidths = [8, 16, 32]\nk_neighbours = 8\nfeature_dim = 16\nembed_dim = 8\n"
-    )
+    config.write_text(tiny_config_toml())
     ckpt, work = tmp_path / "scate.pt", tmp_path / "run"
     argv = ["--data", str(small_dataset), "--method", "scate", "--out", str(ckpt)]
     argv += ["--config", str(config), "--work", str(work), "--seed", "5", "--quiet"]
@@ -123,10 +117,7 @@ def test_train_jobs_train_the_seeds_in_processes_to_the_same_checkpoint(
     from scate_model.learn.checkpoint import load_checkpoint
 
     config = tmp_path / "c.toml"
-    config.write_text(
-        "steps = 3\nbatch_size = 2\ncrop_points = 1024\n"
-        "[model]\nwidths = [8, 16, 32]\nk_neighbours = 8\nfeature_dim = 16\nembed_dim = 8\n"
-    )
+    config.write_text(tiny_config_toml())
     argv = ["--data", str(small_dataset), "--method", "scate", "--config", str(config)]
     argv += ["--restarts", "2", "--quiet"]
     threads = torch.get_num_threads()

@@ -10,7 +10,7 @@ import numpy as np
 from scate_gym.agents import PurePursuitAgent
 from tests.scate_gym.test_cli import SMALL_SCENE
 
-__all__ = ["SMALL_SCENE", "CrashingAgent", "SeededWobbleAgent"]
+__all__ = ["SMALL_SCENE", "CrashingAgent", "FileReadingAgent", "SeededWobbleAgent"]
 
 
 class CrashingAgent(PurePursuitAgent):
@@ -55,3 +55,25 @@ class SeededWobbleAgent(PurePursuitAgent):
         action = super().act(obs, info)
         action[1] = np.clip(action[1] + self.rng.normal(0.0, 0.3), -1.0, 1.0)
         return action
+
+
+class FileReadingAgent(PurePursuitAgent):
+    """Pure pursuit that names a checkpoint file and a policy folder, as the learned agents do
+    (``checkpoint``, ``policy_dir``): the runner's digest columns come from them."""
+
+    def __init__(
+        self, checkpoint: str | None = None, policy_dir: str | None = None, **kwargs: Any
+    ) -> None:
+        super().__init__(**kwargs)
+        self.checkpoint = checkpoint
+        self.policy_dir = policy_dir
+
+    @classmethod
+    def for_vehicle(
+        cls,
+        vehicle: Any,
+        seed: int | None = None,
+        checkpoint: str | None = None,
+        policy_dir: str | None = None,
+    ) -> Any:
+        return cls(checkpoint, policy_dir, wheelbase_m=vehicle.wheelbase_m)

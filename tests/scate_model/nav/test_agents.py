@@ -19,7 +19,7 @@ from scate_model.nav.agents import GeometricAgent, OracleAgent, SMPPIAgent
 from scate_model.nav.costs import POLICIES
 from scate_model.nav.plots import drive_png
 from tests.conftest import make_terrain
-from tests.scate_model.test_costmap import HeightPredictor, NaNPredictor
+from tests.scate_model.nav.test_costmap import HeightPredictor, NaNPredictor
 
 FAST = {"smppi": {"num_samples": 128, "horizon": 20}}
 LIDAR = {"channels": 16, "horizontal_resolution": 180, "max_range_m": 25.0}

@@ -12,7 +12,7 @@ from scate_model.nav.costmap import CostMap
 from scate_model.nav.costs import NavigationCost, TerrainStability
 from scate_model.nav.dynamics import VehicleDynamics
 from scate_model.nav.smppi import SMPPI, SMPPIConfig
-from tests.scate_model.test_costmap import ground_points
+from tests.scate_model.nav.test_costmap import ground_points
 
 SMALL = {"num_samples": 256, "horizon": 25}
 

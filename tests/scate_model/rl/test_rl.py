@@ -93,7 +93,7 @@ def test_training_run_writes_every_artefact(run_dir: Path) -> None:
     assert manifest["seed"] == 3 and manifest["vehicle"]["name"] == "compact_car"
     assert manifest["obs_layout"]["bev"]["shape"] == [4, 64, 64]
     assert manifest["env"]["train_reset_seeds"]["env1"]["first_seed"] == 4
-    assert manifest["versions"]["stable-baselines3"]
+    assert manifest["versions"]["stable_baselines3"]
     for name in ("policy.zip", "checkpoints/last.zip", "learning_curve.png"):
         assert (run_dir / name).stat().st_size > 0
     evals = _rows(run_dir / "eval.csv")
@@ -209,7 +209,7 @@ def test_bad_train_config_is_rejected(tmp_path: Path) -> None:
 
 
 def test_extra_channel_factory_trains_saves_and_reloads(tmp_path: Path) -> None:
-    spec = "tests.scate_model.test_rl:quarter_channel"
+    spec = "tests.scate_model.rl.test_rl:quarter_channel"
     config = make_train_config(
         SMALL, steps=32, n_envs=1, n_steps=32, batch_size=32, extra_channels=spec
     )

@@ -12,7 +12,7 @@ import scate_gym  # noqa: F401 - registers the environments
 from scate_gym.observations import BevConfig, BevEncoder, BevObservation
 from scate_gym.vehicle import load_vehicle
 from scate_model.rl.scate_channels import CHANNELS, ScateChannels, scate_channels
-from tests.scate_model.test_costmap import HeightPredictor
+from tests.scate_model.nav.test_costmap import HeightPredictor
 
 BEV = BevConfig(cells=(16, 16), cell_size_m=1.0, behind_m=4.0)
 """12 m ahead, 4 m behind, 8 m to each side."""
