@@ -104,8 +104,8 @@ def test_crop_prior_counts_terrain_among_unlabeled_crop_points(
     rows = _run(["crop-prior", str(synthetic_dataset), "--config", str(config), "--batches", "2"],
                 tmp_path / "cp.json")  # fmt: skip
     (row,) = rows
-    # the synthetic cloud's unlabeled points are ground and trees, its positives a ground strip
-    assert 0.5 < row["terrain_share_of_unlabeled"] < 1.0
+    # crops centred near the driven ground strip: unlabeled points mostly ground, some labelled
+    assert 0.5 < row["terrain_share_of_unlabeled"] <= 1.0 and row["class_prior"] == 0.5
     assert 0.0 < row["labelled_share"] < 0.5
     assert main(["crop-prior", str(synthetic_dataset), "--config", "nnpu_typo"]) == 2
     assert "['nnpu', 'scate', 'soft_svdd', 'svdd']" in capsys.readouterr().err
@@ -120,13 +120,13 @@ def test_seeds_table_counts_a_checkpoint_once_and_reads_its_objective(
            "mean_tpr": 0.6, "tpr_traversable": 0.5, "tpr_non_traversable": 0.7}  # fmt: skip
     copy = tmp_path / "copy.pt"
     copy.write_bytes(ckpt.read_bytes())
-    for name, path in (("a", ckpt), ("b", copy)):
+    for name, path in (("a", copy), ("b", ckpt)):
         (tmp_path / name).mkdir()
         payload = {"results": [{**row, "checkpoint": str(path)}]}
         (tmp_path / name / "results.json").write_text(json.dumps(payload))
     r = _run(["seeds", str(tmp_path / "a"), str(tmp_path / "b"), "--summary"], tmp_path / "s.json")
-    (only,) = r["rows"]  # the same weights in two files: one row
-    assert only["checkpoint"] == str(copy) and only["seed"] == 0 and only["steps"] == 4
+    (only,) = r["rows"]  # the same weights in two files: one row, the last one's
+    assert only["checkpoint"] == str(ckpt) and only["seed"] == 0 and only["steps"] == 4
     assert only["objective"] == pytest.approx(final_objective(ckpt.parent / "losses.csv"))
     (summary,) = r["summary"]
     assert summary["seeds"] == [0] and summary["auroc_mean"] == 0.7
@@ -155,7 +155,8 @@ def test_cost_terms_split_each_rollout_total_into_its_terms(tree_env: gym.Env) -
     assert min(ahead[:3]) >= max(ahead[3:])
     for x in r["rollouts"]:
         if np.isfinite(x["total"]):
-            assert x["total"] == pytest.approx(sum(x["terms"].values()), rel=1e-4, abs=1e-3)
+            # the controller's total adds SMPPI's own action-smoothness cost (>= 0) to the terms
+            assert x["total"] >= sum(x["terms"].values()) - 1e-3
         assert {"wheels_blocked", "wheels_unseen"} <= set(x["uncertainty_parts"])
     with pytest.raises(ValueError, match="steps and every"):
         cost_terms(tree_env, agent, seed=0, steps=0)

@@ -1,0 +1,93 @@
+"""The committed results name what made them: every ``benchmarks/results`` README names a commit
+and the sha256 of the shipped checkpoints and policies it used, and every digest column of a
+``results.csv`` matches the shipped file; ``paper/`` (made with checkpoints that no longer
+ship) is marked stale by the report instead."""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import re
+import shutil
+from pathlib import Path
+
+import pytest
+
+from scate_gym.bench.digests import audit_digests
+from scate_gym.bench.report import write_report
+from scate_gym.bench.store import DIGEST_FIELDS
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "benchmarks" / "results"
+PACKAGE = ROOT / "scate_model"
+STALE = {"paper"}
+"""Folders made with checkpoints that no longer ship (kept until their suite is rerun)."""
+
+FILE = re.compile(r"`(?:scate_model/)?((?:checkpoints|policies)/[\w/]+\.(?:pt|zip))`")
+SHA = re.compile(r"\b[0-9a-f]{64}\b")
+COMMIT = re.compile(r"`([0-9a-f]{40})`")
+
+READMES = sorted(RESULTS.rglob("README.md"))
+CSVS = sorted(RESULTS.rglob("results.csv"))
+
+
+def shipped_sha(rel: str) -> str | None:
+    path = PACKAGE / rel
+    return hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
+
+
+def test_results_folders_are_found() -> None:
+    assert {p.parent.name for p in READMES} >= {"model", "navigation", "paper", "perf"}
+
+
+@pytest.mark.parametrize("readme", READMES, ids=lambda p: str(p.parent.relative_to(RESULTS)))
+def test_readme_names_its_commit_and_the_digests_of_the_files_it_used(readme: Path) -> None:
+    text = readme.read_text()
+    assert COMMIT.search(text), f"{readme}: no 40-hex commit in backticks"
+    for line in text.splitlines():
+        names = FILE.findall(line)
+        if not names or not line.lstrip().startswith("|"):
+            continue  # prose naming a path, not the digest table
+        digests = SHA.findall(line)
+        assert len(digests) == 1, f"{readme}: a file row without one sha256: {line}"
+        current = shipped_sha(names[0])
+        assert current is not None, f"{readme}: {names[0]} does not ship"
+        said_not_shipped = re.search(r"\|\s*no\s*\|\s*$", line) is not None
+        if said_not_shipped:
+            assert digests[0] != current, f"{readme}: says not shipped, but it is: {line}"
+        else:
+            assert digests[0] == current, f"{readme}: {names[0]} is not the shipped file: {line}"
+    if readme.parent.name in STALE:
+        assert "stale" in text.lower(), f"{readme}: a stale folder that does not say so"
+
+
+@pytest.mark.parametrize(
+    "path",
+    [p for p in CSVS if p.parent.name not in STALE],
+    ids=lambda p: str(p.parent.relative_to(RESULTS)),
+)
+def test_results_csv_digests_are_the_shipped_files(path: Path) -> None:
+    with open(path, newline="") as fh:
+        reader = csv.DictReader(fh)
+        assert set(DIGEST_FIELDS) <= set(reader.fieldnames or ()), f"{path}: no digest columns"
+        rows = list(reader)
+    audit = audit_digests(rows)
+    bad = [m for m in audit.methods.values() if m.status != "current"]
+    assert not bad, audit.messages()
+    assert any(r["checkpoint_sha256"] or r["policy_sha256"] for r in rows)
+
+
+def test_report_marks_the_paper_suite_learned_rows_stale(tmp_path: Path) -> None:
+    src = RESULTS / "paper"
+    out = tmp_path / "paper"
+    out.mkdir()
+    for name in ("results.csv", "suite.json"):
+        shutil.copy(src / name, out / name)
+    warnings: list[str] = []
+    write_report(out, plots=False, on_warning=warnings.append)
+    md = (out / "summary.md").read_text()
+    for method in ("scate", "no_classification", "no_regression", "wheel_impact", "svdd", "nnpu"):
+        assert f"| {method} (stale) |" in md, method
+    for method in ("oracle", "geometric", "pure_pursuit", "rl_ppo"):
+        assert f"| {method} |" in md, method  # read no checkpoint that changed
+    assert any(w.startswith("scate on compact_car:") and "shipped" in w for w in warnings)
