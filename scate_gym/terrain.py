@@ -1,10 +1,9 @@
 """Procedural off-road terrain: a scene spec plus a seed become a height field with obstacles.
 
-:func:`generate` is a pure function of ``(spec, seed)``. The world frame is x east, y north,
-z up, metres, with the map centred on the origin. The height field is sampled at grid vertices
-(``heights_m[i, j]`` at ``x = x_min_m + j * cell_size_m``, ``y = y_min_m + i * cell_size_m``);
-every vertex carries a ground class (GROUND, TRAIL, ROUGH, BUMP, POTHOLE, SLOPE) and every
-non-traversable primitive (tree, bush, pillar, rock) is an :class:`Obstacle` with its own class.
+:func:`generate` is a pure function of ``(spec, seed)``; it returns a
+:class:`~scate_gym.terrain_types.Terrain` (the data types live in :mod:`scate_gym.terrain_types`
+and are re-exported here), with the map centred on the origin of the world frame (x east,
+y north, z up, metres).
 
 Generation order (later stages override the class of earlier ones): rolling base, trails
 (levelled corridors), levelled pads at start and goal, slopes, rough patches, bumps, potholes,
@@ -16,16 +15,14 @@ leaves the others unchanged. Every feature is evaluated on a local window only.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 from scipy.ndimage import gaussian_filter, gaussian_filter1d
 
-from scate_gym.semantics import OBSTACLE_CLASSES, SemanticClass
+from scate_gym.semantics import SemanticClass
 from scate_gym.terrain_spec import (
     BumpSpec,
     PotholeSpec,
@@ -38,9 +35,11 @@ from scate_gym.terrain_spec import (
     scene_names,
     scene_path,
 )
+from scate_gym.terrain_types import Obstacle, ObstacleKind, Pose2D, Terrain, bilinear, flat
 
 __all__ = [
     "Obstacle",
+    "ObstacleKind",
     "Pose2D",
     "SceneSpec",
     "Terrain",
@@ -60,187 +59,7 @@ _MAX_TRIES = 200  # placement attempts per random item
 _SINK_M = 0.1  # trunks and pillars reach this far below the lowest ground under them
 _OBSTACLE_GAP_M = 0.3  # free space between randomly placed obstacles
 _ARRAY = np.ndarray
-ObstacleKind = Literal["cylinder", "sphere", "box", "ellipsoid"]
 _TREE, _BUSH, _PILLAR, _ROCK = (int(SemanticClass[n]) for n in ("TREE", "BUSH", "PILLAR", "ROCK"))
-
-
-@dataclass(frozen=True)
-class Obstacle:
-    """A non-traversable collision primitive in the world frame.
-
-    ``size_m``: cylinder (radius, radius, height); sphere (r, r, r); box half extents
-    (hx, hy, hz); ellipsoid semi-axes (a, b, c). ``position_m`` is the primitive's centre.
-    """
-
-    kind: ObstacleKind
-    semantic_class: int
-    position_m: tuple[float, float, float]
-    size_m: tuple[float, float, float]
-    yaw_rad: float = 0.0
-
-    def __post_init__(self) -> None:
-        if self.kind not in ("cylinder", "sphere", "box", "ellipsoid"):
-            raise ValueError(f"kind {self.kind!r}: use cylinder, sphere, box or ellipsoid")
-        if self.semantic_class not in OBSTACLE_CLASSES:
-            raise ValueError(f"semantic_class {self.semantic_class}: obstacles use 6..9")
-        if len(self.size_m) != 3 or not min(self.size_m) > 0.0:
-            raise ValueError(f"size_m {self.size_m}: need three sizes > 0 [m]")
-
-    @property
-    def footprint_radius_m(self) -> float:
-        """Radius of a vertical cylinder about the centre that contains the primitive [m]."""
-        if self.kind == "box":
-            return math.hypot(self.size_m[0], self.size_m[1])
-        return max(self.size_m[0], self.size_m[1])
-
-
-@dataclass(frozen=True)
-class Pose2D:
-    """Planar pose in the world frame: position [m], heading about z [rad]."""
-
-    x_m: float
-    y_m: float
-    yaw_rad: float = 0.0
-
-
-def _grid_coord(v: _ARRAY, v0: float, cell: float, n: int) -> _ARRAY:
-    """Fractional vertex index of world coordinate ``v``, clamped to [0, n-1], snapped to
-    integers within 1e-6 cells so that vertices evaluate exactly."""
-    f = np.clip((np.asarray(v, dtype=np.float64) - v0) / cell, 0.0, n - 1.0)
-    snapped = np.rint(f)
-    return np.where(np.abs(f - snapped) < 1e-6, snapped, f)
-
-
-def _bilinear(h: _ARRAY, x0: float, y0: float, cell: float, x: _ARRAY, y: _ARRAY) -> _ARRAY:
-    ny, nx = h.shape
-    fx = _grid_coord(x, x0, cell, nx)
-    fy = _grid_coord(y, y0, cell, ny)
-    j = np.minimum(fx.astype(np.intp), nx - 2)
-    i = np.minimum(fy.astype(np.intp), ny - 2)
-    tx, ty = fx - j, fy - i
-    bottom = h[i, j] * (1.0 - tx) + h[i, j + 1] * tx
-    top = h[i + 1, j] * (1.0 - tx) + h[i + 1, j + 1] * tx
-    return bottom * (1.0 - ty) + top * ty
-
-
-@dataclass(frozen=True, eq=False)
-class Terrain:
-    """A generated map: vertex heights and classes, obstacles, start and goal.
-
-    Attributes:
-        heights_m: (ny, nx) float64 ground height at the grid vertices (see module doc) [m].
-        classes: (ny, nx) int8 ground :class:`~scate_gym.semantics.SemanticClass` (0..5).
-        cell_size_m: vertex spacing [m].
-        x_min_m, y_min_m: world coordinates of vertex [0, 0] [m].
-        obstacles: non-traversable primitives (classes 6..9); a tree is a trunk then a crown.
-        start: start pose; goal: goal position (yaw ignored); goal_radius_m [m].
-        friction: ground friction coefficient.
-    """
-
-    name: str
-    seed: int
-    heights_m: _ARRAY
-    classes: _ARRAY
-    cell_size_m: float
-    x_min_m: float
-    y_min_m: float
-    obstacles: tuple[Obstacle, ...]
-    start: Pose2D
-    goal: Pose2D
-    goal_radius_m: float
-    friction: float = 1.0
-
-    def __post_init__(self) -> None:
-        h, c = self.heights_m, self.classes
-        if h.ndim != 2 or min(h.shape) < 2 or h.dtype != np.float64:
-            raise ValueError(
-                f"heights_m must be a (ny, nx) float64 array, ny, nx >= 2; got {h.shape}"
-            )
-        if c.shape != h.shape or c.dtype != np.int8:
-            raise ValueError(f"classes must be int8 of shape {h.shape}; got {c.dtype} {c.shape}")
-        if not self.cell_size_m > 0.0:
-            raise ValueError(f"cell_size_m = {self.cell_size_m}: must be > 0")
-
-    @functools.cached_property
-    def min_height_m(self) -> float:
-        """Lowest ground height of the map [m] (computed once)."""
-        return float(self.heights_m.min())
-
-    def extent(self) -> tuple[float, float, float, float]:
-        """(x_min, x_max, y_min, y_max) of the vertex grid [m]."""
-        ny, nx = self.heights_m.shape
-        return (
-            self.x_min_m,
-            self.x_min_m + (nx - 1) * self.cell_size_m,
-            self.y_min_m,
-            self.y_min_m + (ny - 1) * self.cell_size_m,
-        )
-
-    def height_at(self, x: _ARRAY | float, y: _ARRAY | float) -> _ARRAY:
-        """Bilinear ground height [m] at world (x, y) [m] (any broadcastable shapes).
-
-        Points outside the map are clamped to its edge. Exact on grid vertices.
-        """
-        return _bilinear(self.heights_m, self.x_min_m, self.y_min_m, self.cell_size_m, x, y)
-
-    def class_at(self, x: _ARRAY | float, y: _ARRAY | float) -> _ARRAY:
-        """Ground class (int8) of the vertex nearest to world (x, y) [m], clamped to the map."""
-        ny, nx = self.heights_m.shape
-        j = np.rint(_grid_coord(x, self.x_min_m, self.cell_size_m, nx)).astype(np.intp)
-        i = np.rint(_grid_coord(y, self.y_min_m, self.cell_size_m, ny)).astype(np.intp)
-        return self.classes[i, j]
-
-    def in_bounds(self, x: _ARRAY | float, y: _ARRAY | float, margin_m: float = 0.0) -> _ARRAY:
-        """Boolean array: (x, y) [m] lies inside the map shrunk by ``margin_m`` [m]."""
-        x0, x1, y0, y1 = self.extent()
-        x, y = np.asarray(x), np.asarray(y)
-        return (
-            (x >= x0 + margin_m)
-            & (x <= x1 - margin_m)
-            & (y >= y0 + margin_m)
-            & (y <= y1 - margin_m)
-        )
-
-    @classmethod
-    def flat(
-        cls,
-        size_m: tuple[float, float] = (20.0, 10.0),
-        cell_size_m: float = 0.1,
-        *,
-        obstacles: Sequence[Obstacle] = (),
-        start: Pose2D | None = None,
-        goal: Pose2D | None = None,
-        goal_radius_m: float = 1.0,
-        friction: float = 1.0,
-        name: str = "flat",
-    ) -> Terrain:
-        """A flat GROUND plane at z = 0 of ``size_m`` (x, y) [m], centred on the origin.
-
-        Start defaults to (-0.3 * size_x, 0) facing +x, the goal to (+0.3 * size_x, 0).
-        """
-        nx = round(size_m[0] / cell_size_m) + 1
-        ny = round(size_m[1] / cell_size_m) + 1
-        heights = np.zeros((ny, nx))
-        classes = np.zeros((ny, nx), np.int8)
-        heights.setflags(write=False)
-        classes.setflags(write=False)
-        return cls(
-            name=name,
-            seed=0,
-            heights_m=heights,
-            classes=classes,
-            cell_size_m=cell_size_m,
-            x_min_m=-(nx - 1) * cell_size_m / 2.0,
-            y_min_m=-(ny - 1) * cell_size_m / 2.0,
-            obstacles=tuple(obstacles),
-            start=start or Pose2D(-0.3 * size_m[0], 0.0, 0.0),
-            goal=goal or Pose2D(0.3 * size_m[0], 0.0, 0.0),
-            goal_radius_m=goal_radius_m,
-            friction=friction,
-        )
-
-
-flat = Terrain.flat
 
 
 # ------------------------------------------------------------------------------- grid helpers
@@ -428,7 +247,7 @@ def _flatten_trails(h: _ARRAY, cls: _ARRAY, grid: _Grid, trails: list[_Trail]) -
     shoulder = np.ones(h.shape)
     for tr in trails:
         pts = tr.points
-        z = _bilinear(h, grid.x0, grid.y0, grid.cell, pts[:, 0], pts[:, 1])
+        z = bilinear(h, grid.x0, grid.y0, grid.cell, pts[:, 0], pts[:, 1])
         z = gaussian_filter1d(z, _TRAIL_SMOOTH_M / _TRAIL_SPACING_M, mode="nearest")
         reach = tr.width_m / 2.0 + tr.shoulder_m
         for k in range(len(pts) - 1):
@@ -456,7 +275,7 @@ def _level_pad(h: _ARRAY, grid: _Grid, p: Pose2D, radius_m: float) -> None:
     if win is None:
         return
     sl, x, y = win
-    z0 = _bilinear(h, grid.x0, grid.y0, grid.cell, p.x_m, p.y_m)
+    z0 = bilinear(h, grid.x0, grid.y0, grid.cell, p.x_m, p.y_m)
     w = _cosine_bell((np.hypot(x - p.x_m, y - p.y_m) - radius_m / 2.0) / (radius_m / 2.0))
     h[sl] += w * (z0 - h[sl])
 
@@ -707,7 +526,7 @@ def generate(spec: SceneSpec, seed: int) -> Terrain:
 
     def ground(xy: tuple[float, float], radius: float) -> float:
         x, y = xy[0] + radius * ring_x, xy[1] + radius * ring_y
-        return float(_bilinear(heights, grid.x0, grid.y0, grid.cell, x, y).min())
+        return float(bilinear(heights, grid.x0, grid.y0, grid.cell, x, y).min())
 
     rng = _stream(seed, 7)
     kinds = [(spec.trees, spec.tree_groups), (spec.bushes, spec.bush_groups)]

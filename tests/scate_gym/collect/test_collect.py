@@ -81,6 +81,8 @@ def test_manifest_records_config_and_counts(datasets: dict[str, Path]) -> None:
     assert manifest["schema_version"] == 1
     assert manifest["vehicle"]["name"] == "compact_car"
     assert manifest["config"]["runs"] == 2
+    assert {"command", "package_version", "versions", "git_commit", "machine"} <= manifest.keys()
+    assert manifest["python"] == manifest["versions"]["python"]
     assert len(manifest["runs"]) == 2
     assert manifest["counts"]["points"] == sum(t["points"] for t in manifest["tiles"])
 

@@ -94,6 +94,8 @@ def test_training_is_reproducible_and_checkpoint_round_trips(
     save_checkpoint(path, a)
     loaded = load_checkpoint(path, method="scate", vehicle="suv")
     assert loaded.config == a.config and loaded.meta == a.meta
+    assert {"command", "versions", "git_commit", "machine"} <= loaded.meta.keys()
+    assert loaded.meta["versions"]["torch"] == torch.__version__
     assert all(torch.equal(a.model[k], loaded.model[k]) for k in a.model)
     assert all(a.model[k].dtype == loaded.model[k].dtype for k in a.model)
 
