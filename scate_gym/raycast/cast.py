@@ -29,7 +29,7 @@ from scate_gym.raycast.obstacles import obstacles_hit
 from scate_gym.raycast.scene import BUCKET_M, SceneArrays, build_scene_arrays
 from scate_gym.terrain_types import Terrain
 
-KERNEL_SOURCES_SHA256 = "b71ca418a778e1ad5977bea4f41ee76577ca09b0c0438b1dca5807eb9b49a522"
+KERNEL_SOURCES_SHA256 = "a8520116ea5b077381aee375f06e10d4bf785e72aac1cf44b1b704870704f32a"
 """sha256 of the kernel modules compiled into :func:`_cast_kernel` (see
 :func:`kernel_sources_sha256`)."""
 

@@ -111,7 +111,7 @@ def _chunk_skipped_at(
     return chunk_skipped(cx, cz, us, vs, sz, du, dv, dz, chunk_min[cz, cx], chunk_max[cz, cx])
 
 
-@numba.njit(**JIT)
+@numba.njit(inline="always", **JIT)
 def terrain_hit(
     sx: float, sy: float, sz: float, dx: float, dy: float, dz: float, scene: SceneArrays
 ) -> float:

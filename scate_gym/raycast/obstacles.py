@@ -28,7 +28,7 @@ def _entry(t_in: float, t_out: float, t_max: float) -> float:
     return t_in
 
 
-@numba.njit(**JIT)
+@numba.njit(inline="always", **JIT)
 def obstacle_hit(
     k: int,
     sx: float,
@@ -113,7 +113,7 @@ def obstacle_hit(
     return _entry(t_in, t_out, t_max)
 
 
-@numba.njit(**JIT)
+@numba.njit(inline="always", **JIT)
 def obstacles_hit(
     sx: float,
     sy: float,

@@ -24,6 +24,7 @@ __all__ = [
     "levels_for",
 ]
 
+
 class CloudLevels:
     """Indices of one cloud (numpy int64), see :class:`scate_model.learn.randlanet.Levels`."""
 
