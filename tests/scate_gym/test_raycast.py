@@ -12,6 +12,7 @@ import pytest
 
 from scate_gym.lidar import Lidar, LidarConfig, make_lidar_config
 from scate_gym.raycast import HULL_MARGIN_M, HeightfieldScene, ellipsoid_hull_planes
+from scate_gym.raycast.cast import KERNEL_SOURCES_SHA256, kernel_sources_sha256
 from scate_gym.rotation import rpy_matrix
 from scate_gym.semantics import NO_HIT, SemanticClass
 from scate_gym.terrain import Obstacle, Pose2D, Terrain, generate, load_scene
@@ -348,3 +349,22 @@ def test_casts_in_a_child_forked_after_a_parallel_cast() -> None:
         child.join(10)
     assert child.exitcode == 0
     np.testing.assert_array_equal(got, expected)
+
+
+def test_kernel_digest_names_the_compiled_sources() -> None:
+    """Numba's disk cache of the parallel kernel is checked against ``cast.py`` alone, and the
+    kernel inlines its sibling modules: their digest in ``cast.py`` must be current, so that an
+    edit to a sibling kernel also recompiles the cached one."""
+    current = kernel_sources_sha256()
+    assert KERNEL_SOURCES_SHA256 == current, (
+        f"set KERNEL_SOURCES_SHA256 in scate_gym/raycast/cast.py to {current!r}"
+    )
+
+
+def test_scene_record_is_read_only_and_bucket_size_checked() -> None:
+    obstacles = (Obstacle("sphere", int(SemanticClass.ROCK), (2.0, 0.0, 0.3), (0.5, 0.5, 0.5)),)
+    scene = HeightfieldScene.from_terrain(make_terrain(obstacles=obstacles))
+    arrays = [v for v in scene.arrays if isinstance(v, np.ndarray)]
+    assert len(arrays) >= 20 and not any(a.flags.writeable for a in arrays)
+    with pytest.raises(ValueError, match="bucket_size_m"):
+        HeightfieldScene.from_terrain(make_terrain(), bucket_size_m=0.0)

@@ -385,3 +385,12 @@ def test_flat_is_zero_everywhere() -> None:
     assert not terrain.height_at(rng.uniform(-15, 15, 100), rng.uniform(-8, 8, 100)).any()
     assert terrain.in_bounds(9.0, 0.0) and not terrain.in_bounds(9.0, 0.0, margin_m=1.5)
     assert terrain.start == Pose2D(-6.0, 0.0, 0.0) and terrain.friction == 1.0
+
+
+def test_data_types_are_re_exported_by_the_generator_module() -> None:
+    import scate_gym.terrain as generator
+    import scate_gym.terrain_types as types
+
+    for name in ("Obstacle", "ObstacleKind", "Pose2D", "Terrain", "flat"):
+        assert getattr(generator, name) is getattr(types, name), name
+    assert generator.flat().heights_m.shape == (101, 201)

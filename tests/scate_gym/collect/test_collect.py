@@ -1,4 +1,9 @@
-"""End-to-end PU collection on a small scene: labels, vehicle differences, resumability."""
+"""End-to-end PU collection on a small scene: labels, vehicle differences, resumability.
+
+``short_dataset`` (one run of a few seconds) keeps the manifest, refusal and corruption checks
+in the fast tier; the full two-vehicle collection (``datasets``), the killed-and-resumed
+collection and the recorded one are marked ``slow``.
+"""
 
 from __future__ import annotations
 
@@ -34,6 +39,14 @@ def _config(scene: Path, vehicle: str, runs: int = 2, duration_s: float = 40.0) 
 
 
 @pytest.fixture(scope="module")
+def short_dataset(small_scene: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """One 6 s run of the compact car: a dataset in seconds."""
+    folder = tmp_path_factory.mktemp("short")
+    collect(_config(small_scene, "compact_car", runs=1, duration_s=6.0), folder, progress=False)
+    return folder
+
+
+@pytest.fixture(scope="module")
 def datasets(small_scene: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     out = {}
     for vehicle in ("compact_car", "offroad_6x6"):
@@ -43,6 +56,24 @@ def datasets(small_scene: Path, tmp_path_factory: pytest.TempPathFactory) -> dic
     return out
 
 
+def test_short_collection_labels_ground_wheel_contacts_only(short_dataset: Path) -> None:
+    data = PUDataset(short_dataset)
+    assert len(data) > 0
+    n_positive = 0
+    for i in range(len(data)):
+        tile, sem = data.load_tile(i), data.load_semantic(i)
+        assert set(TILE_FIELDS) <= set(tile)
+        peak = tile["force_peak_n"]
+        assert (np.isfinite(peak).any(axis=1) == tile["positive"]).all()
+        assert (np.isfinite(tile["speed_mps"]) == np.isfinite(peak)).all()
+        assert (peak[np.isfinite(peak)] > 0).all()
+        on_obstacles = np.isin(sem[tile["positive"]], list(OBSTACLE_CLASSES))
+        assert not on_obstacles.any()
+        n_positive += int(tile["positive"].sum())
+    assert 0 < n_positive < sum(t["points"] for t in data.tiles)
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("vehicle", ["compact_car", "offroad_6x6"])
 def test_positives_are_ground_only_and_cover_the_scene(
     datasets: dict[str, Path], vehicle: str
@@ -68,6 +99,7 @@ def test_positives_are_ground_only_and_cover_the_scene(
     assert 0.01 < fraction < 0.3, fraction
 
 
+@pytest.mark.slow
 def test_labels_differ_by_vehicle(datasets: dict[str, Path]) -> None:
     car = dataset_stats(PUDataset(datasets["compact_car"]))["per_class"]["BUMP"]
     truck = dataset_stats(PUDataset(datasets["offroad_6x6"]))["per_class"]["BUMP"]
@@ -76,31 +108,29 @@ def test_labels_differ_by_vehicle(datasets: dict[str, Path]) -> None:
     assert car["peak_rel_max"] > truck["peak_rel_max"]
 
 
-def test_manifest_records_config_and_counts(datasets: dict[str, Path]) -> None:
-    manifest = json.loads((datasets["compact_car"] / "manifest.json").read_text())
+def test_manifest_records_config_and_counts(short_dataset: Path) -> None:
+    manifest = json.loads((short_dataset / "manifest.json").read_text())
     assert manifest["schema_version"] == 1
     assert manifest["vehicle"]["name"] == "compact_car"
-    assert manifest["config"]["runs"] == 2
+    assert manifest["config"]["runs"] == 1
     assert {"command", "package_version", "versions", "git_commit", "machine"} <= manifest.keys()
     assert manifest["python"] == manifest["versions"]["python"]
-    assert len(manifest["runs"]) == 2
+    assert len(manifest["runs"]) == 1
     assert manifest["counts"]["points"] == sum(t["points"] for t in manifest["tiles"])
 
 
-def test_other_configuration_in_folder_is_refused(
-    datasets: dict[str, Path], small_scene: Path
-) -> None:
-    folder = datasets["compact_car"]
+def test_other_configuration_in_folder_is_refused(short_dataset: Path, small_scene: Path) -> None:
+    folder = short_dataset
     before = {p: p.stat().st_mtime_ns for p in folder.rglob("*") if p.is_file()}
     with pytest.raises(DatasetError, match=r"another configuration.*runs"):
-        collect(_config(small_scene, "compact_car", runs=3), folder, progress=False)
+        collect(_config(small_scene, "compact_car", runs=3, duration_s=6.0), folder, progress=False)
     after = {p: p.stat().st_mtime_ns for p in folder.rglob("*") if p.is_file()}
     assert before == after
 
 
-def test_corrupt_tile_and_other_schema_are_named(datasets: dict[str, Path], tmp_path: Path):
+def test_corrupt_tile_and_other_schema_are_named(short_dataset: Path, tmp_path: Path):
     folder = tmp_path / "copy"
-    shutil.copytree(datasets["compact_car"], folder)
+    shutil.copytree(short_dataset, folder)
     data = PUDataset(folder)
     tile = folder / "tiles" / data.tiles[0]["file"]
     tile.write_bytes(tile.read_bytes()[:100])
@@ -126,6 +156,7 @@ def _tiles(folder: Path) -> dict[str, dict[str, np.ndarray]]:
     return {t["file"]: data.load_tile(i) for i, t in enumerate(data.tiles)}
 
 
+@pytest.mark.slow
 def test_killed_collection_resumes_to_the_same_dataset(small_scene: Path, tmp_path: Path):
     args = ["--vehicle", "compact_car", "--scene", str(small_scene), "--runs", "3",
             "--run-duration-s", "8", "--lidar", "tiny", "--quiet"]  # fmt: skip
@@ -151,6 +182,7 @@ def test_killed_collection_resumes_to_the_same_dataset(small_scene: Path, tmp_pa
             np.testing.assert_array_equal(a[name][key], b[name][key], err_msg=f"{name}:{key}")
 
 
+@pytest.mark.slow
 def test_record_writes_a_valid_rerun_file_and_leaves_the_data_alone(
     small_scene: Path, tmp_path: Path, datasets: dict[str, Path]
 ) -> None:

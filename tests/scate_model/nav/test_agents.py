@@ -125,7 +125,7 @@ def test_construction_errors_are_clear(monkeypatch: pytest.MonkeyPatch) -> None:
     agent = SMPPIAgent("suv", "suv.pt", **FAST)
     assert loaded == ["suv.pt", "suv.pt"] and agent.predictor.vehicle == "suv"
     monkeypatch.setitem(sys.modules, "scate_model.learn.predictor", None)  # import fails
-    with pytest.raises(ImportError, match=r"scate_model\.predictor is not available"):
+    with pytest.raises(ImportError, match=r"scate_model\.learn\.predictor is not available"):
         SMPPIAgent("suv", "suv.pt")
 
 
