@@ -12,13 +12,13 @@ elsewhere and exits with status 1.
 from __future__ import annotations
 
 import argparse
-import importlib.metadata
 import os
 import shutil
 import subprocess
 import sys
 from pathlib import Path
 
+from scate_gym.provenance import package_version
 from scate_gym.recording import INSTALL_HINT
 
 __all__ = ["can_show_window", "find_rerun", "how_to_open", "main"]
@@ -44,16 +44,9 @@ def can_show_window() -> bool:
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
-def _sdk_version() -> str | None:
-    try:
-        return importlib.metadata.version("rerun-sdk")
-    except importlib.metadata.PackageNotFoundError:
-        return None
-
-
 def how_to_open(path: Path, reason: str) -> str:
     """The message printed when no viewer can run here."""
-    version = _sdk_version()
+    version = package_version("rerun-sdk")
     same = f"rerun-sdk=={version}" if version else '"scate-gym[viz]"'
     return "\n".join(
         [

@@ -1,9 +1,12 @@
-"""Collect a small scene with the simulator, train ScaTE on it in well under a minute, evaluate.
+"""Collect a small scene with the simulator, train ScaTE on it in well under a minute, evaluate;
+and the ``scate-train`` / ``scate-eval`` commands on the synthetic dataset.
 
 The tiny LiDAR and network keep this fast; the evaluation runs on the collected scene itself
 (every obstacle point is unlabeled in training, so its class is still unseen), which is what a
 smoke-sized end-to-end check can afford. The shipped models are evaluated on the separate
-``eval`` scene (benchmarks/results/model/).
+``eval`` scene (benchmarks/results/model/). The collected run and the test that trains in
+worker processes are marked ``slow``; the other command tests read the synthetic dataset (no
+physics) and stay in the fast tier.
 """
 
 from __future__ import annotations
@@ -45,6 +48,7 @@ def small_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return root / "data"
 
 
+@pytest.mark.slow
 def test_tiny_end_to_end_run_separates_obstacles(small_dataset: Path) -> None:
     """ScaTE with the positive centre as a prototype (``centre_prototype``).
 
@@ -61,25 +65,25 @@ def test_tiny_end_to_end_run_separates_obstacles(small_dataset: Path) -> None:
     assert result.reg_pairs > 0 and result.reg_coverage_1sigma > 0.3
 
 
-def test_train_and_eval_commands(small_dataset: Path, tmp_path: Path, capsys) -> None:
+def test_train_and_eval_commands(synthetic_dataset: Path, tmp_path: Path, capsys) -> None:
     config = tmp_path / "c.toml"
     config.write_text(tiny_config_toml())
     ckpt = tmp_path / "ck" / "nnpu.pt"
-    argv = ["--data", str(small_dataset), "--method", "nnpu", "--out", str(ckpt)]
+    argv = ["--data", str(synthetic_dataset), "--method", "nnpu", "--out", str(ckpt)]
     assert train_cli.main([*argv, "--config", str(config), "--quiet"]) == 0
     assert ckpt.exists() and (tmp_path / "ck" / "nnpu.run" / "losses.csv").exists()
     out = tmp_path / "eval"
     assert (
         eval_cli.main(
-            ["--ckpt", str(ckpt), "--data", str(small_dataset), "--out", str(out), "--quiet"]
+            ["--ckpt", str(ckpt), "--data", str(synthetic_dataset), "--out", str(out), "--quiet"]
         )
         == 0
     )
     table = (out / "table_I.md").read_text()
-    assert "| nnpu |" in table and "compact_car AUROC" in table
+    assert "| nnpu |" in table and "suv AUROC" in table
     rows = json.loads((out / "results.json").read_text())["results"]
     assert rows[0]["method"] == "nnpu" and 0.0 <= rows[0]["auroc"] <= 1.0
-    assert (out / "compact_car_nnpu.png").stat().st_size > 10_000
+    assert (out / "suv_nnpu.png").stat().st_size > 10_000
     # bad input: a typo in the config, a dataset folder that is not one
     config.write_text("stpes = 3\n")
     assert train_cli.main([*argv, "--config", str(config)]) == 2
@@ -88,14 +92,14 @@ def test_train_and_eval_commands(small_dataset: Path, tmp_path: Path, capsys) ->
     assert "not a scate-collect dataset" in capsys.readouterr().err
 
 
-def test_train_restarts_keep_the_lowest_final_objective(small_dataset: Path, tmp_path: Path):
+def test_train_restarts_keep_the_lowest_final_objective(synthetic_dataset: Path, tmp_path: Path):
     from scate_model.learn.checkpoint import load_checkpoint
     from scate_model.learn.train import final_objective
 
     config = tmp_path / "c.toml"
     config.write_text(tiny_config_toml())
     ckpt, work = tmp_path / "scate.pt", tmp_path / "run"
-    argv = ["--data", str(small_dataset), "--method", "scate", "--out", str(ckpt)]
+    argv = ["--data", str(synthetic_dataset), "--method", "scate", "--out", str(ckpt)]
     argv += ["--config", str(config), "--work", str(work), "--seed", "5", "--quiet"]
     assert train_cli.main([*argv, "--restarts", "2"]) == 0
     scores = {s: final_objective(work / f"seed{s}" / "losses.csv") for s in (5, 6)}
@@ -108,8 +112,9 @@ def test_train_restarts_keep_the_lowest_final_objective(small_dataset: Path, tmp
     assert train_cli.main([*argv, "--restarts", "0"]) == 2
 
 
+@pytest.mark.slow
 def test_train_jobs_train_the_seeds_in_processes_to_the_same_checkpoint(
-    small_dataset: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    synthetic_dataset: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ):
     """``--jobs 2 --threads 2`` trains the two seeds in two one-thread processes; the kept
     checkpoint and the restart record equal those of ``--threads 1`` without ``--jobs``. A
@@ -118,7 +123,7 @@ def test_train_jobs_train_the_seeds_in_processes_to_the_same_checkpoint(
 
     config = tmp_path / "c.toml"
     config.write_text(tiny_config_toml())
-    argv = ["--data", str(small_dataset), "--method", "scate", "--config", str(config)]
+    argv = ["--data", str(synthetic_dataset), "--method", "scate", "--config", str(config)]
     argv += ["--restarts", "2", "--quiet"]
     threads = torch.get_num_threads()
     try:

@@ -16,8 +16,9 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 import scate_gym  # noqa: F401 - registers the environments
 from scate_gym.env import OUTCOMES
 from scate_gym.observations import BevEncoder
+from scate_gym.provenance import sha256_file
 from scate_gym.vehicle import load_vehicle
-from scate_model.rl.agent import PolicyMismatchError, RLAgent
+from scate_model.rl.agent import PolicyMismatchError, RLAgent, policy_file
 from scate_model.rl.cli import main as cli_main
 from scate_model.rl.features import BevExtractor
 from scate_model.rl.train import (
@@ -190,6 +191,7 @@ def test_cli_eval_reports_rates_and_rejects_a_mismatch(
     assert cli_main([*args, "--vehicle", "compact_car", *more]) == 0
     data = json.loads(result.read_text())
     (row,) = data["results"]
+    assert data["policy_sha256"] == sha256_file(policy_file(run_dir)) and "git_commit" in data
     assert row["episodes"] == 2 and sum(row["outcomes"].values()) == 2
     assert row["seeds"] == [0, 1]
     assert "success" in capsys.readouterr().out
