@@ -46,6 +46,7 @@ def _run(*cmd: str | Path, cwd: Path) -> str:
     return done.stdout
 
 
+@pytest.mark.slow
 def test_wheel_installs_and_makes_the_env_outside_the_repo(tmp_path: Path) -> None:
     pytest.importorskip("hatchling", reason="the dev extra provides the build backend")
     wheels = tmp_path / "wheels"

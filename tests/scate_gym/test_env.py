@@ -33,6 +33,7 @@ def test_checkers_pass_for_every_id(env_id: str) -> None:
     assert env.unwrapped.vehicle.name == expected
 
 
+@pytest.mark.slow
 def test_checkers_pass_on_random_terrain() -> None:
     env = gym.make("ScaTE-OffRoad-v0", lidar="tiny")
     try:
@@ -61,6 +62,7 @@ def _rollout(seed: int, steps: int = 200, **kwargs) -> list[dict[str, np.ndarray
     return out
 
 
+@pytest.mark.slow
 def test_same_seed_same_observations_bitwise() -> None:
     a, b = _rollout(7), _rollout(7)
     assert len(a) == len(b) >= 201
@@ -265,6 +267,7 @@ def _rss_mb() -> float:
         return int(fh.read().split()[1]) * 4096 / 2**20
 
 
+@pytest.mark.slow
 def test_resets_do_not_leak_clients_or_memory() -> None:
     before = _open_clients()
     env = gym.make("ScaTE-OffRoad-v0", lidar="tiny")

@@ -52,8 +52,8 @@ def small_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_tiny_end_to_end_run_separates_obstacles(small_dataset: Path) -> None:
     """ScaTE with the positive centre as a prototype (``centre_prototype``).
 
-    On this scene it reached AUROC 0.946 and 0.984 with seeds 0 and 1. The paper's default
-    (free prototypes) gave 0.057 and 0.975: the sign of its ranking depends on the seed, as in
+    On this scene it reaches AUROC 0.946 and 0.984 with seeds 0 and 1. The paper's default
+    (free prototypes) gives 0.057 and 0.975: the sign of its ranking depends on the seed, as in
     benchmarks/results/model/. That open problem is reported there, not hidden here.
     """
     data = TrainingData(small_dataset)

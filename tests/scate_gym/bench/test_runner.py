@@ -86,6 +86,7 @@ def test_interrupted_run_resumes_to_the_same_results(tmp_path: Path) -> None:
     assert [r["finished"] for r in runs] == [False, True]
 
 
+@pytest.mark.slow
 def test_local_workers_and_ray_give_identical_rows(tmp_path: Path) -> None:
     suite = tiny_suite(tmp_path, vehicles=["suv"])
     run_suite(suite, tmp_path / "serial", progress=False)

@@ -151,6 +151,26 @@ def test_bad_names_fail_before_writing(tmp_path: Path, small_scene: Path) -> Non
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
 
 
+def test_collect_command_writes_a_dataset_and_its_statistics(
+    small_scene: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from scate_gym.cli.collect import main
+
+    out = tmp_path / "data"
+    args = ["--vehicle", "compact_car", "--scene", str(small_scene), "--out", str(out)]
+    args += ["--runs", "1", "--run-duration-s", "4", "--lidar", "tiny", "--quiet"]
+    assert main(args) == 0
+    assert f"{out}: " in capsys.readouterr().out and len(PUDataset(out)) > 0
+    stats_json, png = tmp_path / "stats.json", tmp_path / "eye.png"
+    assert main(["stats", str(out), "--png", str(png), "--json", str(stats_json)]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "per_class" in json.loads(stats_json.read_text())
+    bad = ["--vehicle", "tank", "--scene", str(small_scene), "--out", str(tmp_path / "bad")]
+    assert main(bad) == 2
+    assert "unknown vehicle 'tank'" in capsys.readouterr().err
+    assert not (tmp_path / "bad").exists()
+
+
 def _tiles(folder: Path) -> dict[str, dict[str, np.ndarray]]:
     data = PUDataset(folder)
     return {t["file"]: data.load_tile(i) for i, t in enumerate(data.tiles)}

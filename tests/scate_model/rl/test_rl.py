@@ -72,6 +72,21 @@ def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
+@pytest.fixture(scope="module")
+def untrained_policy(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A compact-car policy folder as a finished run writes it, without a PPO step: enough for
+    the checks that read a policy folder, in the fast tier."""
+    out = tmp_path_factory.mktemp("rl") / "untrained"
+    config = make_train_config(SMALL, steps=64, n_envs=1, vec_env="dummy")
+    venv = DummyVecEnv([lambda: make_env(config, "scenario_1")])
+    try:
+        model = _build_model(config, venv, seed=0)
+    finally:
+        venv.close()
+    save_policy(model, out, config=config, seed=0)
+    return out
+
+
 def _raw_observations(n: int = 12) -> list[tuple[dict, dict]]:
     env = gym.make("ScaTE-OffRoad-v0", scene="scenario_1", lidar="tiny")
     rng = np.random.default_rng(0)
@@ -88,6 +103,7 @@ def _raw_observations(n: int = 12) -> list[tuple[dict, dict]]:
     return out
 
 
+@pytest.mark.slow
 def test_training_run_writes_every_artefact(run_dir: Path) -> None:
     manifest = json.loads((run_dir / "manifest.json").read_text())
     assert manifest["status"] == "done" and manifest["timesteps"] >= 256
@@ -105,6 +121,7 @@ def test_training_run_writes_every_artefact(run_dir: Path) -> None:
     assert {r["outcome"] for r in train_rows} <= set(OUTCOMES)
 
 
+@pytest.mark.slow
 def test_resume_continues_from_the_checkpoint(run_dir: Path, tmp_path: Path) -> None:
     out = tmp_path / "resumed"
     shutil.copytree(run_dir, out)
@@ -122,6 +139,7 @@ def test_resume_continues_from_the_checkpoint(run_dir: Path, tmp_path: Path) -> 
         train(make_train_config(SMALL, steps=384), seed=4, out=out)
 
 
+@pytest.mark.slow
 def test_save_load_round_trip_gives_the_same_actions(tmp_path: Path) -> None:
     config = make_train_config(SMALL, steps=64, n_envs=1, vec_env="dummy")
     venv = DummyVecEnv([lambda: make_env(config, "scenario_1")])
@@ -161,7 +179,10 @@ def test_save_load_round_trip_gives_the_same_actions(tmp_path: Path) -> None:
         np.testing.assert_array_equal(again.act(obs, info), a)
 
 
-def test_policy_for_another_vehicle_or_layout_is_refused(run_dir: Path, tmp_path: Path) -> None:
+def test_policy_for_another_vehicle_or_layout_is_refused(
+    untrained_policy: Path, tmp_path: Path
+) -> None:
+    run_dir = untrained_policy
     with pytest.raises(PolicyMismatchError, match=r"vehicle 'compact_car', asked to drive 'suv'"):
         RLAgent(run_dir, vehicle=load_vehicle("suv"))
     with pytest.raises(PolicyMismatchError, match=r"bev\.shape: saved \[4, 64, 64\]"):
@@ -181,8 +202,9 @@ def test_policy_for_another_vehicle_or_layout_is_refused(run_dir: Path, tmp_path
 
 
 def test_cli_eval_reports_rates_and_rejects_a_mismatch(
-    run_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    untrained_policy: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
+    run_dir = untrained_policy
     args = ["eval", "--policy", str(run_dir), "--scenes", "scenario_1", "--no-progress"]
     assert cli_main([*args, "--vehicle", "suv"]) == 2
     assert "trained for vehicle 'compact_car'" in capsys.readouterr().err
