@@ -119,7 +119,7 @@ def test_calibration_stores_positive_score_quantiles_and_keeps_the_weights(
     meta = {k: v for k, v in ck.meta.items() if not k.startswith("positive_score_quantiles")}
     path = tmp_path / "old.pt"
     save_checkpoint(path, dataclasses.replace(ck, meta=meta))
-    with pytest.raises(PredictionError, match=r"python -m scate_model\.calibrate --data"):
+    with pytest.raises(PredictionError, match=r"python -m scate_model\.learn\.calibrate --data"):
         Predictor.from_checkpoint(path).positive_score_quantile(0.2)
     assert main(["--data", str(synthetic_dataset), str(path)]) == 0
     again = load_checkpoint(path)

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 import torch
 
 from scate_model.learn.data import TrainingData
@@ -13,6 +14,7 @@ from scate_model.learn.train import train
 from tests.scate_model.conftest import tiny_config
 
 
+@pytest.mark.slow  # torch.compile's first compile dominates; the eager path runs in fast tests
 def test_compiled_backbone_gives_the_eager_features_for_clouds_of_any_size(
     synthetic_dataset: Path,
 ) -> None:
