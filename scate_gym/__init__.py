@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from gymnasium.envs.registration import register, registry
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 ENV_IDS: dict[str, dict[str, str]] = {
     "ScaTE-OffRoad-v0": {},
