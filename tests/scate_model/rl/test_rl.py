@@ -232,6 +232,35 @@ def test_bad_train_config_is_rejected(tmp_path: Path) -> None:
     assert (tmp_path / "other" / "notes.txt").read_text() == "mine"
 
 
+def test_one_update_in_process_writes_a_finished_run_and_a_rerun_keeps_it(tmp_path: Path) -> None:
+    """The training loop in the fast tier: one PPO update on one in-process env."""
+    config = make_train_config(
+        SMALL,
+        steps=32,
+        n_envs=1,
+        n_steps=32,
+        batch_size=32,
+        n_epochs=1,
+        vec_env="dummy",
+        eval_every_steps=10_000,
+        checkpoint_every_steps=10_000,
+    )
+    out = tmp_path / "run"
+    path = train(config, seed=1, out=out, progress=False)
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert path == out / "policy.zip" and path.is_file()
+    assert manifest["status"] == "done" and manifest["timesteps"] >= 32
+    header = (out / "train.csv").read_text().splitlines()[0]
+    assert header == "timesteps,env,scene,episode_return,episode_steps,outcome,wall_s"
+    lines: list[str] = []
+    before = path.stat().st_mtime_ns
+    assert train(config, seed=1, out=out, progress=False, log=lines.append) == path
+    assert path.stat().st_mtime_ns == before and "already trained" in " ".join(lines)
+    with pytest.raises(ValueError):  # another seed into the same folder: refused, kept
+        train(make_train_config(SMALL, steps=32, n_envs=1, vec_env="dummy"), seed=2, out=out)
+    assert path.stat().st_mtime_ns == before
+
+
 def test_extra_channel_factory_trains_saves_and_reloads(tmp_path: Path) -> None:
     spec = "tests.scate_model.rl.test_rl:quarter_channel"
     config = make_train_config(
