@@ -82,6 +82,9 @@ def balanced_accuracy(
 
 
 def _rates(score: np.ndarray, semantic: np.ndarray, t: float) -> dict[str, float]:
+    # compare in float64, as balanced_accuracy does: NumPy compares a float32 array with a
+    # Python float in float32, which moves a threshold that lies between two float32 values
+    score = np.asarray(score, dtype=np.float64)
     terrain = np.isin(semantic, _TERRAIN)
     obstacle = np.isin(semantic, _OBSTACLE)
     trav = float((score[terrain] >= t).mean())

@@ -15,7 +15,7 @@ from scate_gym.semantics import SemanticClass
 from scate_gym.terrain import Obstacle, Pose2D
 from scate_model.cli.diag import main
 from scate_model.learn.data import TrainingData
-from scate_model.learn.diagnose import balanced_accuracy
+from scate_model.learn.diagnose import _rates, balanced_accuracy
 from scate_model.learn.evaluate import evaluate
 from scate_model.learn.predictor import Predictor
 from scate_model.learn.train import train
@@ -51,6 +51,16 @@ def test_balanced_accuracy_is_the_mean_of_the_two_rates() -> None:
     np.testing.assert_allclose(rates, [0.75, 1.0, 0.5])  # (1 + .5)/2, (1 + 1)/2, (0 + 1)/2
     with pytest.raises(ValueError, match="need terrain and obstacle points"):
         balanced_accuracy(score[:2], semantic[:2], np.array([0.5]))
+
+
+def test_a_rule_and_the_grid_agree_on_a_threshold_between_two_float32_values() -> None:
+    """The rules' rates and :func:`balanced_accuracy` compare in float64 alike, so a threshold
+    just above a float32 score puts that score on the same side in both."""
+    score = np.array([0.3, 0.3, 0.3, 0.9], dtype=np.float32)
+    semantic = np.array([GROUND, GROUND, TREE, TREE])
+    t = float(np.float32(0.3)) + 1e-9
+    assert _rates(score, semantic, t)["mean_tpr"] == balanced_accuracy(score, semantic, [t])[0]
+    assert _rates(score, semantic, t)["tpr_traversable"] == 0.0
 
 
 def test_class_scores_match_the_eval_cloud(ckpt: Path, synthetic_dataset: Path, tmp_path: Path):
