@@ -55,6 +55,7 @@ from scate_gym.bench.store import (
 )
 from scate_gym.bench.suite import Job, Suite
 from scate_gym.io import atomic_write_bytes
+from scate_gym.progress import progress_bar
 
 __all__ = [
     "EXECUTORS",
@@ -445,26 +446,26 @@ def run_suite(
     store.write_manifest()
     payloads = [payload_for(suite, j, store.out, threads) for j in pending]
     errors = 0
-    bar = None
-    if progress and pending:
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(pending), desc=f"scate-bench {suite.name}", unit="ep", smoothing=0.1)
+    bar = progress_bar(
+        len(pending),
+        f"scate-bench {suite.name}",
+        "ep",
+        enabled=bool(progress and pending),
+        smoothing=0.1,
+    )
     try:
         for row in execute(payloads, executor, workers=workers, address=address):
             store.append(row)
             errors += row["outcome"] == "error"
             record["episodes_run"] += 1
             record["wall_s"] = round(time.perf_counter() - t0, 1)
-            if bar is not None:
-                bar.set_postfix_str(f"{row['key']}: {row['outcome']}", refresh=False)
-                bar.update(1)
+            bar.set_postfix_str(f"{row['key']}: {row['outcome']}", refresh=False)
+            bar.update(1)
             if on_row is not None:
                 on_row(row)
         record["finished"] = True
     finally:
-        if bar is not None:
-            bar.close()
+        bar.close()
         record["wall_s"] = round(time.perf_counter() - t0, 1)
         store.write_manifest()
     return RunReport(
