@@ -32,13 +32,22 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from scate_gym.config import from_dict
+from scate_gym.config import (
+    Bound,
+    at_least,
+    between,
+    check_bounds,
+    finite,
+    from_dict,
+    non_negative,
+    positive,
+)
 from scate_gym.lidar import Lidar, LidarConfig, make_lidar_config
 from scate_gym.terrain import Pose2D, SceneSpec, Terrain, check_seed, generate, load_scene
 from scate_gym.vehicle import VehicleSpec, load_vehicle
@@ -93,6 +102,25 @@ class RewardConfig:
     timeout: float = 0.0
     physics_diverged: float = 0.0
 
+    BOUNDS: ClassVar[dict[str, Bound]] = {
+        "progress_per_m": non_negative(),
+        "time_penalty": non_negative(),
+        "tilt_penalty": non_negative(),
+        "impact_penalty": non_negative(),
+        # terminal rewards: a bonus or a penalty, either sign means something
+        "success": finite(),
+        "collision": finite(),
+        "rollover": finite(),
+        "out_of_bounds": finite(),
+        "stuck": finite(),
+        "timeout": finite(),
+        "physics_diverged": finite(),
+    }
+    """Accepted values of each numeric field (:func:`scate_gym.config.check_bounds`)."""
+
+    def __post_init__(self) -> None:
+        check_bounds(self, self.BOUNDS)
+
 
 @dataclass(frozen=True)
 class EnvConfig:
@@ -120,7 +148,33 @@ class EnvConfig:
     start_jitter_m: float = 0.0
     """Uniform jitter of the start position, each axis, drawn from the reset seed [m]."""
     start_jitter_yaw_deg: float = 0.0
+    """Uniform jitter of the start heading, drawn from the reset seed [deg]."""
     reward: RewardConfig = field(default_factory=RewardConfig)
+
+    BOUNDS: ClassVar[dict[str, Bound]] = {
+        "physics_hz": at_least(1),
+        "control_hz": at_least(1),
+        "time_limit_s": positive(none="the scene default"),
+        "stuck_time_s": positive(),
+        "stuck_speed_mps": non_negative(),
+        "rollover_tilt_deg": between(0.0, 180.0, lo_open=True),
+        "bounds_margin_m": non_negative(),
+        "start_jitter_m": non_negative(),
+        "start_jitter_yaw_deg": between(0.0, 180.0),
+    }
+    """Accepted values of each numeric field (:func:`scate_gym.config.check_bounds`)."""
+
+    def __post_init__(self) -> None:
+        check_bounds(self, self.BOUNDS)
+        if self.physics_hz % self.control_hz:
+            raise ValueError(
+                f"physics_hz ({self.physics_hz}) must be a multiple of control_hz "
+                f"({self.control_hz})"
+            )
+        if not isinstance(self.reward, RewardConfig):
+            raise ValueError(
+                f"reward must be a RewardConfig or a dict of its fields, got {self.reward!r}"
+            )
 
 
 class OffRoadEnv(gym.Env):

@@ -22,11 +22,20 @@ from __future__ import annotations
 
 import weakref
 from dataclasses import dataclass
-from typing import Literal
+from typing import ClassVar, Literal
 
 import numpy as np
 
-from scate_gym.config import from_dict
+from scate_gym.config import (
+    Bound,
+    at_least,
+    between,
+    check_bounds,
+    finite,
+    from_dict,
+    non_negative,
+    positive,
+)
 from scate_gym.raycast import HeightfieldScene
 from scate_gym.rotation import rpy_matrix
 from scate_gym.semantics import NO_HIT
@@ -61,11 +70,24 @@ class LidarConfig:
     """Ray-casting engine: ``"numba"`` (:mod:`scate_gym.raycast`) or ``"pybullet"``
     (``rayTestBatch``, the reference)."""
 
+    BOUNDS: ClassVar[dict[str, Bound]] = {
+        "channels": at_least(1),
+        "horizontal_resolution": at_least(1),
+        "vertical_fov_deg": between(-90.0, 90.0),
+        "max_range_m": positive(),
+        "min_range_m": non_negative(),
+        "range_noise_std_m": non_negative(),
+        # a mount position and orientation anywhere on (or off) the chassis is a valid sensor
+        "mount_xyz_m": finite(none="the vehicle spec's LiDAR mount"),
+        "mount_rpy_deg": finite(),
+    }
+    """Accepted values of each numeric field (:func:`scate_gym.config.check_bounds`)."""
+
     def __post_init__(self) -> None:
-        if self.channels < 1 or self.horizontal_resolution < 1:
+        check_bounds(self, self.BOUNDS)
+        if len(self.vertical_fov_deg) != 2:
             raise ValueError(
-                f"channels and horizontal_resolution must be >= 1, got {self.channels}, "
-                f"{self.horizontal_resolution}"
+                f"vertical_fov_deg must be (lowest, highest) [deg], got {self.vertical_fov_deg}"
             )
         lo, hi = self.vertical_fov_deg
         if not -90.0 <= lo <= hi <= 90.0:
@@ -76,8 +98,6 @@ class LidarConfig:
             raise ValueError(
                 f"need 0 <= min_range_m < max_range_m, got {self.min_range_m}, {self.max_range_m}"
             )
-        if self.range_noise_std_m < 0:
-            raise ValueError(f"range_noise_std_m must be >= 0, got {self.range_noise_std_m}")
         if self.engine not in ("numba", "pybullet"):
             raise ValueError(f"unknown engine {self.engine!r}; valid engines are numba, pybullet")
 

@@ -60,13 +60,21 @@ import json
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any, SupportsFloat
+from typing import Any, ClassVar, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from scate_gym.config import from_dict
+from scate_gym.config import (
+    Bound,
+    at_least,
+    check_bounds,
+    finite,
+    from_dict,
+    non_negative,
+    positive,
+)
 from scate_gym.rotation import level_rotation
 
 __all__ = [
@@ -147,12 +155,30 @@ class BevConfig:
     vector_clip: float = 5.0
     """Every vector entry is clipped to ``±vector_clip``."""
 
+    BOUNDS: ClassVar[dict[str, Bound]] = {
+        "cells": at_least(8),
+        "cell_size_m": positive(),
+        "behind_m": non_negative(),
+        # any finite (low, high) with low < high is a valid height window
+        "height_range_m": finite(),
+        "spread_max_m": positive(),
+        "density_saturation": at_least(1),
+        "velocity_scale_mps": positive(),
+        "rate_scale_radps": positive(),
+        "accel_scale_mps2": positive(),
+        "goal_scale_m": positive(),
+        "goal_near_m": positive(),
+        "vector_clip": positive(),
+    }
+    """Accepted values of each numeric field (:func:`scate_gym.config.check_bounds`)."""
+
     def __post_init__(self) -> None:
-        h, w = self.cells
-        if h < 8 or w < 8:
-            raise ValueError(f"cells must be at least (8, 8), got {self.cells}")
-        if not self.cell_size_m > 0:
-            raise ValueError(f"cell_size_m must be > 0, got {self.cell_size_m}")
+        check_bounds(self, self.BOUNDS)
+        if len(self.cells) != 2 or len(self.height_range_m) != 2:
+            raise ValueError(
+                f"cells and height_range_m must be pairs, got {self.cells}, {self.height_range_m}"
+            )
+        h = self.cells[0]
         if not 0.0 <= self.behind_m < h * self.cell_size_m:
             raise ValueError(
                 f"behind_m must be in [0, cells[0] * cell_size_m = {h * self.cell_size_m}), "
@@ -170,19 +196,6 @@ class BevConfig:
             )
         if len(set(self.channels)) != len(self.channels):
             raise ValueError(f"channels repeat a name: {list(self.channels)}")
-        positive = (
-            "spread_max_m",
-            "density_saturation",
-            "velocity_scale_mps",
-            "rate_scale_radps",
-            "accel_scale_mps2",
-            "goal_scale_m",
-            "goal_near_m",
-            "vector_clip",
-        )
-        for name in positive:
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-able fields (tuples as lists)."""

@@ -16,13 +16,16 @@ import math
 import os
 import sys
 import tempfile
+import threading
 from collections.abc import Iterator
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 import pybullet as p
 from pybullet_utils.bullet_client import BulletClient
 
+from scate_gym.config import Bound, at_least, check_bounds, non_negative, positive
 from scate_gym.rotation import quat_from_matrix
 from scate_gym.semantics import NO_HIT
 from scate_gym.terrain import Obstacle, Pose2D, Terrain
@@ -60,14 +63,22 @@ class WorldConfig:
     flat ground; the filter keeps bump impacts (a few Hz) and drops that noise. The period
     mean ``wheel_force_mean_n`` is unfiltered."""
 
+    BOUNDS: ClassVar[dict[str, Bound]] = {
+        "physics_hz": at_least(1),
+        "control_hz": at_least(1),
+        "settle_s": non_negative(),
+        "solver_iterations": at_least(1),
+        "wheel_force_filter_hz": positive(),
+    }
+    """Accepted values of each numeric field (:func:`scate_gym.config.check_bounds`)."""
+
     def __post_init__(self) -> None:
-        if self.physics_hz <= 0 or self.control_hz <= 0 or self.physics_hz % self.control_hz:
+        check_bounds(self, self.BOUNDS)
+        if self.physics_hz % self.control_hz:
             raise ValueError(
                 f"physics_hz ({self.physics_hz}) must be a positive multiple of control_hz "
                 f"({self.control_hz})"
             )
-        if self.settle_s < 0:
-            raise ValueError(f"settle_s must be >= 0, got {self.settle_s}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -192,6 +203,14 @@ def _ellipsoid_vertices(a: float, b: float, c: float, n_lat: int = 10, n_lon: in
     return verts
 
 
+_HULL_ROWS: list[list[float]] = [[0.0, 0.0, 0.0] for _ in _ellipsoid_vertices(1.0, 1.0, 1.0)]
+"""The vertex rows handed to ``createCollisionShape`` for every ellipsoid, refilled in place.
+PyBullet's ``createCollisionShape(GEOM_MESH, vertices=...)`` keeps a reference to the list and
+to each row it is given and never releases them, so a fresh list per obstacle would never be
+freed (about 30 kB per ellipsoid, every world build); reusing these rows pins only them."""
+_HULL_LOCK = threading.Lock()
+
+
 class World:
     """A terrain, its obstacles and one vehicle in their own PyBullet DIRECT client.
 
@@ -291,7 +310,11 @@ class World:
         if ob.kind == "box":
             return c.createCollisionShape(p.GEOM_BOX, halfExtents=[sx, sy, sz])
         if ob.kind == "ellipsoid":
-            return c.createCollisionShape(p.GEOM_MESH, vertices=_ellipsoid_vertices(sx, sy, sz))
+            verts = _ellipsoid_vertices(sx, sy, sz)
+            with _HULL_LOCK:
+                for row, vertex in zip(_HULL_ROWS, verts, strict=True):
+                    row[:] = vertex
+                return c.createCollisionShape(p.GEOM_MESH, vertices=_HULL_ROWS)
         raise ValueError(  # pragma: no cover - Obstacle's type admits only these
             f"unknown obstacle kind {ob.kind!r}; valid kinds are cylinder, sphere, box, ellipsoid"
         )

@@ -22,7 +22,11 @@ runs.
 Executors: ``local`` (``workers`` processes, spawned; 1 runs in this process) and ``ray``
 (``ray.init(address)``; extra ``dist``; every node needs this package installed). An agent or
 env that raises inside an episode gives a row with outcome ``error`` and the message, and the
-suite goes on.
+suite goes on. A worker process that dies (out of memory, ``kill -9``, a crash in native code)
+costs only its episode: both executors replace it and run the episode once more in a fresh
+worker, and a second death gives an ``error`` row naming the cause (``worker died (signal 9,
+SIGKILL) twice: ...``); the episodes of the other workers are not disturbed. With one local
+worker the episodes run in this process, so a crash there ends the run (rerun to resume).
 """
 
 from __future__ import annotations
@@ -37,6 +41,7 @@ import traceback
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -177,33 +182,41 @@ def run_job(payload: dict[str, Any]) -> dict[str, str]:
 
 
 # --------------------------------------------------------------------------- executors
+def _died_row(payload: dict[str, Any], cause: str) -> dict[str, str]:
+    """The ``error`` row of an episode whose worker died: the job, the digests of the files
+    its method names (the agent was never seen), and ``cause``."""
+    job = Job(**payload["job"])
+    kwargs = dict(payload.get("agent_kwargs", {}))
+    named = SimpleNamespace(
+        checkpoint=kwargs.get("checkpoint"), policy_dir=kwargs.get("policy_dir")
+    )
+    row = {**_job_row(job), **_digests(named, payload, job)}
+    row.update(outcome="error", success=False, error=cause[:1000])
+    return {k: _format(row.get(k)) for k in RESULT_FIELDS}
+
+
 def _local(payloads: list[dict[str, Any]], workers: int) -> Iterator[dict[str, str]]:
+    """``workers`` spawned processes (:func:`scate_gym.workers.run_in_processes`): a worker
+    that dies is replaced and its episode run once more in a fresh one, then recorded as an
+    ``error`` row naming the cause. ``workers == 1`` runs in this process."""
     if workers == 1:
         for p in payloads:
             yield run_job(p)
         return
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-    from concurrent.futures.process import BrokenProcessPool
+    from scate_gym.workers import run_in_processes
 
     saved = {v: os.environ.get(v) for v in ("OMP_NUM_THREADS", "NUMBA_NUM_THREADS")}
     threads = str(payloads[0].get("threads", 1)) if payloads else "1"
     os.environ["OMP_NUM_THREADS"] = threads
     os.environ["NUMBA_NUM_THREADS"] = threads  # a worker's numba pool: no oversubscription
     try:
-        with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
-            futures = [pool.submit(run_job, p) for p in payloads]
-            try:
-                for fut in as_completed(futures):
-                    yield fut.result()
-            except BrokenProcessPool as exc:
-                raise RuntimeError(
-                    "a worker process died (out of memory or a crash in native code); the "
-                    "finished episodes are saved: rerun the same command to resume"
-                ) from exc
-            finally:
-                for fut in futures:
-                    fut.cancel()
+        for result in run_in_processes(run_job, payloads, workers, attempts=2):
+            if result.death is not None:
+                yield _died_row(payloads[result.index], str(result.death))
+            elif result.error is not None:  # run_job returns rows; this is a bug, not a row
+                raise result.error
+            else:
+                yield result.value
     finally:
         for var, value in saved.items():
             if value is None:
@@ -217,6 +230,7 @@ def _ray(
 ) -> Iterator[dict[str, str]]:
     try:
         import ray
+        from ray.exceptions import RayError, RayTaskError
     except ImportError as exc:
         raise BenchError(
             "--executor ray needs Ray: pip install -c constraints.txt 'scate-gym[dist]'"
@@ -230,11 +244,22 @@ def _ray(
             kwargs["num_cpus"] = workers
         ray.init(**kwargs)
     try:
-        task = ray.remote(num_cpus=1, max_retries=0)(run_job)
-        pending = [task.remote(p) for p in payloads]
+        # a worker that dies is replaced and the episode retried once; run_job never raises
+        task = ray.remote(num_cpus=1, max_retries=1, retry_exceptions=False)(run_job)
+        refs = {task.remote(p): p for p in payloads}
+        pending = list(refs)
         while pending:
             done, pending = ray.wait(pending, num_returns=1)
-            yield ray.get(done[0])
+            try:
+                row = ray.get(done[0])
+            except RayError as exc:  # its worker died twice, or its node is gone
+                first = "".join(str(exc).strip().splitlines()[:1])
+                if isinstance(exc, RayTaskError):
+                    cause = f"ray task failed: {first}"
+                else:
+                    cause = f"worker died twice (ray: {type(exc).__name__}: {first})"
+                row = _died_row(refs[done[0]], cause)
+            yield row
     finally:
         if started:
             ray.shutdown()

@@ -41,10 +41,11 @@ import hashlib
 import json
 from collections.abc import Mapping
 from dataclasses import dataclass
+from math import inf
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
-from scate_gym.config import load_toml
+from scate_gym.config import Bound, at_least, check_bounds, load_toml
 from scate_gym.env import EnvConfig
 from scate_gym.methods import METHODS, MethodSpec
 from scate_gym.terrain_spec import load_scene
@@ -143,6 +144,26 @@ class Suite:
     max_steps: int | None = None
     random_seeds: int | None = None
     """Seeds per random terrain (the first ones of ``seeds``); ``None``: all."""
+
+    BOUNDS: ClassVar[dict[str, Bound]] = {
+        "random_scenes": at_least(0),
+        "seeds": at_least(0),
+        "max_steps": at_least(1, none="the env's time limit only"),
+        "random_seeds": at_least(1, none="every seed"),
+    }
+    """Accepted values of each numeric field (:func:`scate_gym.config.check_bounds`); the
+    test split's size bounds ``random_scenes`` and ``len(seeds)`` bounds ``random_seeds``
+    (checked by :func:`parse_suite`, which knows the scene)."""
+
+    def __post_init__(self) -> None:
+        check_bounds(self, self.BOUNDS)
+        if not self.seeds:
+            raise ValueError("seeds must hold at least one episode seed, got ()")
+        if self.random_seeds is not None and self.random_seeds > len(self.seeds):
+            raise ValueError(
+                f"random_seeds must be in 1..{len(self.seeds)} (the number of seeds), "
+                f"got {self.random_seeds}"
+            )
 
     def episode_seeds(self, terrain_seed: int | None) -> tuple[int, ...]:
         """The episode seeds of a fixed scene (``None``) or a random terrain."""
@@ -410,28 +431,38 @@ def parse_suite(raw: Mapping[str, Any], where: str = "suite") -> Suite:
             raise ValueError(
                 f"{where}: [sensor] has unknown key {key!r}; valid keys are {list(_SENSOR_KEYS)}"
             )
-        if not isinstance(value, int | float) or value < 0:
-            raise ValueError(f"{where}: [sensor].{key} must be a number >= 0, got {value!r}")
-    suite = Suite(
-        name=name,
-        description=str(raw.get("description", "")),
-        vehicles=vehicles,
-        scenes=scenes,
-        random_scenes=random_scenes,
-        methods=methods,
-        seeds=seeds,
-        env=dict(env),
-        sensor=dict(sensor),
-        max_steps=max_steps,
-        random_seeds=random_seeds,
-    )
+        if isinstance(value, bool) or not isinstance(value, int | float) or not 0 <= value < inf:
+            raise ValueError(f"{where}: [sensor].{key} must be a finite number >= 0, got {value!r}")
+    try:
+        suite = Suite(
+            name=name,
+            description=str(raw.get("description", "")),
+            vehicles=vehicles,
+            scenes=scenes,
+            random_scenes=random_scenes,
+            methods=methods,
+            seeds=seeds,
+            env=dict(env),
+            sensor=dict(sensor),
+            max_steps=max_steps,
+            random_seeds=random_seeds,
+        )
+    except ValueError as exc:
+        raise ValueError(f"{where}: {exc}") from exc
     # one env config per vehicle, checked without building a world (a bad field fails here)
     from scate_gym.config import from_dict
 
     for v in vehicles:
         probe = suite.env_kwargs(Job(v, scenes[0] if scenes else RANDOM_SCENE, None, "", 0))
-        probe = {k: val for k, val in probe.items() if k != "lidar"}
+        lidar = probe.pop("lidar", None)
         from_dict(EnvConfig, probe, where=f"{where} [env]")
+        if lidar is not None:
+            from scate_gym.lidar import make_lidar_config
+
+            try:
+                make_lidar_config(lidar)
+            except ValueError as exc:
+                raise ValueError(f"{where} [env].lidar: {exc}") from exc
     return suite
 
 

@@ -14,6 +14,9 @@ Rerunning the same command resumes: the episodes already in ``DIR/results.csv`` 
 suite into the same folder; the rest can follow later. The run prints how many episodes it ran
 and its wall time, and records both in ``DIR/suite.json``. ``adopt SRC`` copies into a folder
 of a revised suite the rows of an older folder whose episodes the suite still runs the same way.
+A run (or ``adopt``) holds the lock of ``--out`` while it writes (:mod:`scate_gym.lock`): a
+second one into the same folder exits 2 at once, naming the holder's pid and command;
+``report`` reads without it.
 
 Every row names the sha256 of the checkpoint and policy its agent read. The report warns (and
 marks *stale* in its tables) a method whose rows were made with other files than the shipped
@@ -32,6 +35,7 @@ import time
 
 from scate_gym.bench.runner import EXECUTORS, BenchError, run_suite
 from scate_gym.bench.suite import load_suite, suite_names
+from scate_gym.lock import folder_lock
 
 __all__ = ["main"]
 
@@ -127,13 +131,14 @@ def _adopt_main(argv: list[str]) -> int:
     _mixed_flag(ap)
     args = ap.parse_args(argv)
     try:
-        report = adopt_rows(args.src, load_suite(args.suite), args.out)
-        write_report(
-            args.out,
-            plots=not args.no_plots,
-            allow_mixed_digests=args.allow_mixed_digests,
-            on_warning=_warn,
-        )
+        with folder_lock(args.out, command="scate-bench adopt " + shlex.join(argv)):
+            report = adopt_rows(args.src, load_suite(args.suite), args.out)
+            write_report(
+                args.out,
+                plots=not args.no_plots,
+                allow_mixed_digests=args.allow_mixed_digests,
+                on_warning=_warn,
+            )
     except (ValueError, BenchError) as exc:
         print(f"scate-bench adopt: error: {exc}", file=sys.stderr)
         return 2
@@ -161,34 +166,35 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, _raise_interrupt)
     command = "scate-bench " + shlex.join(argv)
     try:
-        suite = load_suite(args.suite)
-        jobs = suite.select(
-            vehicles=_list(args.vehicles),
-            scenes=_list(args.scenes),
-            methods=_list(args.methods),
-            seeds=args.seeds,
-        )
-        workers = args.workers or os.cpu_count() or 1
-        t0 = time.perf_counter()
-        report = run_suite(
-            suite,
-            args.out,
-            jobs=jobs,
-            executor=args.executor,
-            workers=workers,
-            address=args.address,
-            threads=args.threads,
-            retry_errors=args.retry_errors,
-            progress=not args.quiet,
-        )
-        written = write_report(
-            args.out,
-            command=command,
-            plots=not args.no_plots,
-            allow_mixed_digests=args.allow_mixed_digests,
-            on_warning=_warn,
-        )
-        total_s = time.perf_counter() - t0
+        with folder_lock(args.out, command=command):
+            suite = load_suite(args.suite)
+            jobs = suite.select(
+                vehicles=_list(args.vehicles),
+                scenes=_list(args.scenes),
+                methods=_list(args.methods),
+                seeds=args.seeds,
+            )
+            workers = args.workers or os.cpu_count() or 1
+            t0 = time.perf_counter()
+            report = run_suite(
+                suite,
+                args.out,
+                jobs=jobs,
+                executor=args.executor,
+                workers=workers,
+                address=args.address,
+                threads=args.threads,
+                retry_errors=args.retry_errors,
+                progress=not args.quiet,
+            )
+            written = write_report(
+                args.out,
+                command=command,
+                plots=not args.no_plots,
+                allow_mixed_digests=args.allow_mixed_digests,
+                on_warning=_warn,
+            )
+            total_s = time.perf_counter() - t0
     except (ValueError, BenchError) as exc:
         print(f"scate-bench: error: {exc}", file=sys.stderr)
         return 2

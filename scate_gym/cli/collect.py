@@ -4,12 +4,16 @@ Examples::
 
     scate-collect --vehicle suv --scene train --out data/suv_train
     scate-collect stats data/suv_train            # counts, forces, and data/suv_train/birds_eye.png
+
+A collection holds the lock of ``--out`` while it writes (:mod:`scate_gym.lock`): a second one
+into the same folder exits 2 at once, naming the holder's pid and command.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
 from pathlib import Path
 
@@ -19,6 +23,7 @@ from scate_gym.collect.dataset import DatasetError, PUDataset
 from scate_gym.collect.pipeline import CollectConfig, collect
 from scate_gym.collect.runner import RunConfig
 from scate_gym.collect.stats import dataset_stats, format_stats, plot_birds_eye
+from scate_gym.lock import folder_lock
 
 __all__ = ["main"]
 
@@ -94,7 +99,8 @@ def main(argv: list[str] | None = None) -> int:
             from scate_gym.recording import require_rerun
 
             require_rerun()
-        manifest = collect(config, args.out, progress=not args.quiet, record=args.record)
+        with folder_lock(args.out, command="scate-collect " + shlex.join(argv)):
+            manifest = collect(config, args.out, progress=not args.quiet, record=args.record)
     except (ValueError, DatasetError, DependencyNotInstalled) as exc:
         print(f"scate-collect: error: {exc}", file=sys.stderr)
         return 2

@@ -29,6 +29,7 @@ from scate_gym.collect.labelling import LABEL_FIELDS, label_points, wheel_tracks
 from scate_gym.collect.mapping import merge_voxel_maps
 from scate_gym.collect.runner import RunConfig, collect_run
 from scate_gym.lidar import LidarConfig, make_lidar_config
+from scate_gym.lock import folder_entries
 from scate_gym.progress import progress_bar
 from scate_gym.provenance import run_header, sha256_file
 from scate_gym.semantics import SemanticClass
@@ -100,7 +101,7 @@ def _check_folder(out: Path, config: CollectConfig) -> dict | None:
     if not out.exists():
         return None
     if not (out / "manifest.json").exists():
-        if any(out.iterdir()):
+        if folder_entries(out):  # the lock file of a running command is not content
             raise DatasetError(
                 f"{out} exists and is not a scate-collect dataset (no manifest.json); "
                 "choose an empty or new folder"

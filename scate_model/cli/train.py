@@ -4,7 +4,9 @@
 
 Writes the checkpoint to ``--out`` (weights and metadata only) and its run folder next to it
 (``--work``, default ``<out>.run/``): ``last.pt`` (resumable: rerun the same command after an
-interruption and it continues), ``losses.csv`` and ``losses.png``.
+interruption and it continues), ``losses.csv`` and ``losses.png``. The run holds the lock of
+``--work`` until the checkpoint is written (:mod:`scate_gym.lock`): a second run into the same
+folder exits 2 at once, naming the holder's pid and command.
 
 With ``--restarts N`` it trains seeds ``seed .. seed + N - 1`` (each in ``<work>/seed<S>/``,
 each resumable) and keeps the run whose classification objective (``cls``: SVDD + clustering
@@ -21,21 +23,25 @@ as it would in the main process on the same thread count: ``--threads 2 --jobs 2
 bitwise the checkpoint of ``--threads 1`` without ``--jobs``
 (tests/scate_model/test_end_to_end.py). Whether it is faster depends on the machine
 (benchmarks/results/model/README.md, Speed, gives the figures and the command): where one
-process scales badly over many threads, side by side processes can use them better.
+process scales badly over many threads, side by side processes can use them better. A worker
+process that dies (out of memory, ``kill -9``, a crash in native code) costs only its seed: the
+other seeds train to their end, the command names the dead seed and exits 1, and rerunning it
+trains that seed on from its last ``last.pt``.
 """
 
 from __future__ import annotations
 
 import argparse
-import multiprocessing
+import contextlib
+import shlex
 import shutil
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from scate_gym.io import atomic_write, atomic_write_json
+from scate_gym.lock import folder_lock
 from scate_model.learn.config import METHODS, TrainConfig, load_train_config, shipped_config_names
 
 if TYPE_CHECKING:
@@ -98,14 +104,21 @@ def _train_run(
     )
 
 
-def _train_seed(
-    data_dir: str, config: TrainConfig, run_dir: Path, device: str, threads: int
-) -> None:
-    """One ``--jobs`` worker process: :func:`_train_run` on ``threads`` torch threads."""
+class SeedsDied(RuntimeError):
+    """Worker processes of ``--jobs`` died (out of memory, a kill, a crash in native code);
+    the other seeds finished."""
+
+
+def _train_seed(task: tuple[str, TrainConfig, Path, str, int]) -> None:
+    """One ``--jobs`` worker process: :func:`_train_run` on ``threads`` torch threads.
+
+    ``task``: ``(data_dir, config, run_dir, device, threads)``.
+    """
     import torch
 
     from scate_model.learn.data import TrainingData
 
+    data_dir, config, run_dir, device, threads = task
     torch.set_num_threads(threads)
     data = TrainingData(data_dir, config.regression_target)
     _train_run(config, data, run_dir, device, progress=False)
@@ -115,35 +128,43 @@ def _train_in_processes(
     args: argparse.Namespace, config: TrainConfig, work: Path, threads: int
 ) -> None:
     """Train the seeds of ``--restarts`` in ``--jobs`` spawned processes (not forked: torch's
-    OpenMP threads do not survive a fork), ``threads // jobs`` torch threads each."""
+    OpenMP threads do not survive a fork), ``threads // jobs`` torch threads each.
+
+    Every seed runs to its end whatever happens to the others (:mod:`scate_gym.workers`).
+
+    Raises:
+        SeedsDied: naming each seed whose worker died (its run folder keeps its last save).
+        Exception: the first error a seed raised (e.g. ``CheckpointError``), once all ended.
+    """
+    from scate_gym.workers import run_in_processes
+
     jobs = min(args.jobs, args.restarts)
     per_job = max(1, threads // jobs)
     seeds = list(range(config.seed, config.seed + args.restarts))
     print(f"  seeds {seeds} in {jobs} processes of {per_job} thread(s)")
-    context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
-        futures = [
-            pool.submit(
-                _train_seed,
-                args.data,
-                config.replace(seed=s),
-                _run_dir(work, args.restarts, s),
-                args.device,
-                per_job,
-            )
-            for s in seeds
-        ]
-        for future in futures:
-            future.result()  # a worker's error is raised here
+    tasks = [
+        (args.data, config.replace(seed=s), _run_dir(work, args.restarts, s), args.device, per_job)
+        for s in seeds
+    ]
+    errors: dict[int, BaseException] = {}
+    died: dict[int, str] = {}
+    for result in run_in_processes(_train_seed, tasks, jobs, attempts=1):
+        if result.error is not None:
+            errors[seeds[result.index]] = result.error
+        elif result.death is not None:
+            died[seeds[result.index]] = str(result.death)
+    if died:
+        lines = [f"seed {s}: {cause}" for s, cause in sorted(died.items())]
+        raise SeedsDied(
+            "; ".join(lines) + "; the other seeds finished: rerun the same command to resume"
+        )
+    if errors:
+        raise errors[min(errors)]
 
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     import torch
-
-    from scate_gym.collect.dataset import DatasetError
-    from scate_model.learn.checkpoint import CheckpointError
-    from scate_model.learn.data import DataError, TrainingData
 
     out = Path(args.out)
     if out.suffix != ".pt":
@@ -154,6 +175,26 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if args.threads:
         torch.set_num_threads(args.threads)
+    work = Path(args.work) if args.work else out.with_suffix(".run")
+    command = "scate-train " + shlex.join(sys.argv[1:] if argv is None else argv)
+    with contextlib.ExitStack() as stack:
+        try:  # held until the checkpoint is written; a second run into ``work`` stops here
+            stack.enter_context(folder_lock(work, command=command))
+        except ValueError as exc:  # FolderLockedError, or ``work`` is a file
+            print(f"scate-train: {exc}", file=sys.stderr)
+            return 2
+        return _train_into(args, out, work)
+
+
+def _train_into(args: argparse.Namespace, out: Path, work: Path) -> int:
+    """The body of :func:`main` once the run folder ``work`` is locked: train into it, write
+    the checkpoint ``out``; the exit status."""
+    import torch
+
+    from scate_gym.collect.dataset import DatasetError
+    from scate_model.learn.checkpoint import CheckpointError
+    from scate_model.learn.data import DataError, TrainingData
+
     try:
         overrides = {"method": args.method, "steps": args.steps, "seed": args.seed}
         config = load_train_config(args.config or args.method, **overrides)
@@ -167,7 +208,6 @@ def main(argv: list[str] | None = None) -> int:
     if args.jobs < 1:
         print(f"scate-train: --jobs must be >= 1, got {args.jobs}", file=sys.stderr)
         return 2
-    work = Path(args.work) if args.work else out.with_suffix(".run")
     print(
         f"{config.method} on {data.vehicle_name}: {data.num_points} points, "
         f"{data.num_positive} positive, {len(data.tiles)} tiles; run folder {work}"
@@ -187,6 +227,9 @@ def main(argv: list[str] | None = None) -> int:
     except (CheckpointError, DataError) as exc:
         print(f"scate-train: {exc}", file=sys.stderr)
         return 2
+    except SeedsDied as exc:
+        print(f"scate-train: {exc}", file=sys.stderr)
+        return 1
     model = work / "model.pt"
     if args.restarts > 1:
         from scate_model.learn.checkpoint import save_checkpoint

@@ -39,14 +39,22 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Literal, NamedTuple
+from typing import Any, ClassVar, Literal, NamedTuple
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 from scipy import ndimage
 
-from scate_gym.config import from_dict
+from scate_gym.config import (
+    Bound,
+    at_least,
+    between,
+    check_bounds,
+    from_dict,
+    non_negative,
+    positive,
+)
 from scate_model.learn.protocol import TraversabilityPredictor
 
 __all__ = ["CostMap", "CostMapConfig", "MapLookup"]
@@ -84,29 +92,26 @@ class CostMapConfig:
     alarms of a learned classifier, smaller than any obstacle the vehicle must avoid at 0.25 m
     cells (a 0.5 m trunk spans 2 x 2). 1: off."""
 
+    BOUNDS: ClassVar[dict[str, Bound]] = {
+        "size_m": positive(),
+        "cell_size_m": positive(),
+        "recentre_m": positive(),
+        "fill_radius_cells": non_negative(),
+        "inflate_m": non_negative(),
+        "traversable_threshold": between(0.0, 1.0, lo_open=True),
+        "fusion_max_points": at_least(1),
+        "min_obstacle_cells": at_least(1),
+    }
+    """Accepted values of each numeric field (:func:`scate_gym.config.check_bounds`)."""
+
     def __post_init__(self) -> None:
-        for key in ("size_m", "cell_size_m", "recentre_m"):
-            value = getattr(self, key)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{key} must be a positive number of metres, got {value!r}")
+        check_bounds(self, self.BOUNDS)
         if self.size_m < 4 * self.cell_size_m:
             raise ValueError(f"size_m ({self.size_m}) must hold at least 4 cells")
-        if self.fill_radius_cells < 0:
-            raise ValueError(f"fill_radius_cells must be >= 0, got {self.fill_radius_cells}")
-        if not (math.isfinite(self.inflate_m) and self.inflate_m >= 0):
-            raise ValueError(f"inflate_m must be >= 0, got {self.inflate_m!r}")
-        if not 0.0 < self.traversable_threshold <= 1.0:
-            raise ValueError(
-                f"traversable_threshold must be in (0, 1], got {self.traversable_threshold}"
-            )
         if self.score_reduce not in ("mean", "min"):
             raise ValueError(f"score_reduce must be 'mean' or 'min', got {self.score_reduce!r}")
         if self.score_fusion not in ("latest", "mean"):
             raise ValueError(f"score_fusion must be 'latest' or 'mean', got {self.score_fusion!r}")
-        if self.fusion_max_points < 1:
-            raise ValueError(f"fusion_max_points must be >= 1, got {self.fusion_max_points}")
-        if self.min_obstacle_cells < 1:
-            raise ValueError(f"min_obstacle_cells must be >= 1, got {self.min_obstacle_cells}")
 
     @property
     def cells(self) -> int:

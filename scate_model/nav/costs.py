@@ -54,12 +54,20 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass
-from typing import Literal, Protocol
+from typing import ClassVar, Literal, Protocol
 
 import numpy as np
 import torch
 
-from scate_gym.config import from_dict
+from scate_gym.config import (
+    Bound,
+    at_least,
+    check_bounds,
+    finite,
+    from_dict,
+    non_negative,
+    positive,
+)
 from scate_gym.vehicle import VehicleSpec
 from scate_model.learn.protocol import TraversabilityPredictor
 from scate_model.nav.costmap import CostMap, MapLookup
@@ -92,6 +100,16 @@ class Policy:
     alpha2: float
     """Weight of Stabilizing."""
     stabilizing: Literal["roll_pitch", "wheel_impact"]
+
+    BOUNDS: ClassVar[dict[str, Bound]] = {"alpha1": non_negative(), "alpha2": non_negative()}
+    """Accepted values of each numeric field (:func:`scate_gym.config.check_bounds`)."""
+
+    def __post_init__(self) -> None:
+        check_bounds(self, self.BOUNDS)
+        if self.stabilizing not in ("roll_pitch", "wheel_impact"):
+            raise ValueError(
+                f"stabilizing must be 'roll_pitch' or 'wheel_impact', got {self.stabilizing!r}"
+            )
 
 
 POLICIES: dict[str, Policy] = {
@@ -169,46 +187,34 @@ class NavCostConfig:
     ctg_unreachable_m: float = 50.0
     """Added to the straight-line distance where the cost-to-go has no path [m]."""
 
+    BOUNDS: ClassVar[dict[str, Bound]] = {
+        "hard_penalty": non_negative(),
+        "unknown_penalty": non_negative(),
+        "unknown_horizon_s": positive(none="every step of the horizon"),
+        # negative margins make the stranding check stricter, positive ones looser
+        "clearance_margin_m": finite(),
+        "stabilizing_weight": non_negative(),
+        "accel_ref_radps2": positive(),
+        "impact_weight": non_negative(),
+        "goal_weight": non_negative(),
+        "terminal_weight": non_negative(),
+        "goal_radius_m": non_negative(),
+        "max_speed_mps": positive(),
+        "speed_weight": non_negative(),
+        "reverse_weight": non_negative(),
+        "ctg_inflate_m": non_negative(none="half the track plus half a wheel width"),
+        "ctg_inflate_weight": at_least(1),
+        "ctg_unknown_weight": at_least(1),
+        "ctg_unreachable_m": non_negative(),
+    }
+    """Accepted values of each numeric field (:func:`scate_gym.config.check_bounds`)."""
+
     def __post_init__(self) -> None:
-        for key in (
-            "hard_penalty",
-            "unknown_penalty",
-            "stabilizing_weight",
-            "impact_weight",
-            "goal_weight",
-            "terminal_weight",
-            "goal_radius_m",
-            "speed_weight",
-            "reverse_weight",
-            "ctg_unreachable_m",
-        ):
-            value = getattr(self, key)
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"{key} must be a finite number >= 0, got {value!r}")
-        for key in ("accel_ref_radps2", "max_speed_mps"):
-            value = getattr(self, key)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{key} must be > 0, got {value!r}")
+        check_bounds(self, self.BOUNDS)
         if self.goal_mode not in ("cost_to_go", "euclidean"):
             raise ValueError(
                 f"goal_mode must be 'cost_to_go' or 'euclidean', got {self.goal_mode!r}"
             )
-        if not math.isfinite(self.clearance_margin_m):
-            raise ValueError(f"clearance_margin_m must be finite, got {self.clearance_margin_m!r}")
-        if self.unknown_horizon_s is not None and not (
-            math.isfinite(self.unknown_horizon_s) and self.unknown_horizon_s > 0
-        ):
-            raise ValueError(
-                f"unknown_horizon_s must be > 0 or None, got {self.unknown_horizon_s!r}"
-            )
-        if self.ctg_inflate_m is not None and not (
-            math.isfinite(self.ctg_inflate_m) and self.ctg_inflate_m >= 0
-        ):
-            raise ValueError(f"ctg_inflate_m must be >= 0, got {self.ctg_inflate_m!r}")
-        for key in ("ctg_inflate_weight", "ctg_unknown_weight"):
-            value = getattr(self, key)
-            if not (math.isfinite(value) and value >= 1):
-                raise ValueError(f"{key} must be >= 1, got {value!r}")
 
 
 class Stability(Protocol):

@@ -35,10 +35,11 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import ClassVar
 
 import torch
 
-from scate_gym.config import from_dict
+from scate_gym.config import Bound, at_least, check_bounds, from_dict, non_negative, positive
 
 __all__ = ["SMPPI", "SMPPIConfig"]
 
@@ -70,21 +71,21 @@ class SMPPIConfig:
     include_nominal: bool = True
     """Sample 0 is the nominal sequence without noise."""
 
+    BOUNDS: ClassVar[dict[str, Bound]] = {
+        "num_samples": at_least(1),
+        "horizon": at_least(1),
+        "dt_s": positive(),
+        "temperature": positive(),
+        "noise_sigma": positive(),
+        "smoothness_weight": non_negative(),
+        "control_cost_weight": non_negative(),
+    }
+    """Accepted values of each numeric field (:func:`scate_gym.config.check_bounds`)."""
+
     def __post_init__(self) -> None:
-        if self.num_samples < 1 or self.horizon < 1:
-            raise ValueError(
-                f"num_samples and horizon must be >= 1, got {self.num_samples}, {self.horizon}"
-            )
-        for key in ("dt_s", "temperature"):
-            value = getattr(self, key)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{key} must be a positive number, got {value!r}")
-        if not self.noise_sigma or any(not (math.isfinite(s) and s > 0) for s in self.noise_sigma):
-            raise ValueError(f"noise_sigma must be positive numbers, got {self.noise_sigma}")
-        for key in ("smoothness_weight", "control_cost_weight"):
-            value = getattr(self, key)
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"{key} must be >= 0, got {value!r}")
+        check_bounds(self, self.BOUNDS)
+        if not self.noise_sigma:
+            raise ValueError("noise_sigma must give one standard deviation per action, got ()")
 
 
 class SMPPI:

@@ -9,6 +9,8 @@ from __future__ import annotations
 import csv
 import dataclasses
 import io
+import pickle
+import zipfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -17,14 +19,17 @@ import numpy as np
 
 from scate_gym.io import atomic_write, atomic_write_json, atomic_write_text
 from scate_gym.lidar import make_lidar_config
+from scate_gym.lock import folder_entries
 from scate_gym.observations import BevEncoder, layout_diff
 from scate_gym.provenance import package_versions
 from scate_gym.vehicle import load_vehicle
 from scate_model.rl.agent import (
     MANIFEST,
     POLICY_FILE,
-    _algo_class,
+    POLICY_WEIGHTS,
+    UnsafePolicyError,
     read_manifest,
+    read_policy_weights,
     vehicle_record,
 )
 from scate_model.rl.config import ENV_ID, RESUMABLE_KEYS, TrainConfig
@@ -199,13 +204,57 @@ def save_inference_policy(model: Any, path: str | Path) -> None:
             o.load_state_dict(state)
 
 
+_KEPT_MEMBERS = (POLICY_WEIGHTS, "pytorch_variables.pth")
+"""``.pth`` members of an SB3 zip that are not optimizer states (weights, SAC's entropy
+coefficient); every other ``.pth`` member is one optimizer's ``state_dict``."""
+
+
+def _without_moments(raw: bytes, path: Path, member: str) -> bytes:
+    """An optimizer ``state_dict`` (torch-saved bytes) with its per-parameter state dropped,
+    read with ``weights_only=True``."""
+    import torch
+
+    try:
+        state = torch.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        raise UnsafePolicyError(
+            f"{path}: {member} is not plain tensors (loading it would run code); not slimmed"
+        ) from exc
+    if not (isinstance(state, dict) and {"state", "param_groups"} <= state.keys()):
+        raise ValueError(f"{path}: {member} is not an optimizer state_dict; not slimmed")
+    buf = io.BytesIO()
+    torch.save({**state, "state": {}}, buf)
+    return buf.getvalue()
+
+
 def slim_policy(folder: str | Path) -> Path:
-    """Rewrite ``folder/policy.zip`` (a finished policy folder) as :func:`save_inference_policy`
-    writes it, atomically; returns the path. For a policy file that still holds the
-    optimizers' moments."""
+    """Rewrite ``folder/policy.zip`` (a finished policy folder) without its optimizers'
+    moment estimates, as :func:`save_inference_policy` writes it, atomically; returns the
+    path. For a policy file that still holds them.
+
+    Nothing is unpickled: the weights are checked with
+    :func:`~scate_model.rl.agent.read_policy_weights`, each optimizer member is read with
+    ``weights_only=True`` and rewritten with an empty ``state``, and every other member
+    (SB3's ``data`` among them) is copied byte for byte. An already slim file keeps its
+    weights and settings.
+
+    Raises:
+        UnsafePolicyError: a ``.pth`` member is not plain tensors.
+        ValueError: not a policy zip.
+    """
     path = Path(folder) / POLICY_FILE
-    model = _algo_class(read_manifest(folder)["algo"]).load(path, device="cpu")
-    atomic_write(path, lambda tmp: save_inference_policy(model, tmp))
+    read_policy_weights(path)
+    with zipfile.ZipFile(path) as src:
+        members = [(info, src.read(info)) for info in src.infolist()]
+
+    def write(tmp: Path) -> None:
+        with zipfile.ZipFile(tmp, "w") as dst:
+            for info, raw in members:
+                if info.filename.endswith(".pth") and info.filename not in _KEPT_MEMBERS:
+                    raw = _without_moments(raw, path, info.filename)
+                dst.writestr(info, raw)
+
+    atomic_write(path, write)
     return path
 
 
@@ -243,7 +292,7 @@ def check_resume(out: Path, config: TrainConfig, seed: int) -> dict[str, Any] | 
     if not out.exists():
         return None
     if not (out / MANIFEST).is_file():
-        if any(out.iterdir()):
+        if folder_entries(out):  # the lock file of a running command is not content
             raise ValueError(
                 f"{out} exists, is not empty and is not a scate-rl run (no {MANIFEST}); "
                 "choose another --out"

@@ -6,16 +6,18 @@ Examples::
     scate-rl eval --policy runs/ppo_suv --vehicle suv --scenes random,scenario_1 --episodes 20
     scate-rl ship runs/ppo_suv --method rl_ppo
 
-``train`` resumes an interrupted run when given the same arguments (``--steps`` may grow);
-``--config`` takes a TOML file or a shipped config (``rl_ppo``, ``rl_ppo_scate``). ``ship``
-copies a finished run into the shipped policies, ``scate_model/policies/<method>/<vehicle>/``
-(:func:`ship_policy`).
+``train`` resumes an interrupted run when given the same arguments (``--steps`` may grow) and
+holds the lock of ``--out`` while it writes (:mod:`scate_gym.lock`): a second ``train`` into the
+same folder exits 2 at once, naming the holder's pid and command. ``--config`` takes a TOML
+file or a shipped config (``rl_ppo``, ``rl_ppo_scate``). ``ship`` copies a finished run into
+the shipped policies, ``scate_model/policies/<method>/<vehicle>/`` (:func:`ship_policy`).
 """
 
 from __future__ import annotations
 
 import argparse
 import re
+import shlex
 import shutil
 import sys
 from pathlib import Path
@@ -50,8 +52,9 @@ def ship_policy(run: str | Path, method: str, root: str | Path | None = None) ->
     (``root`` default: :data:`scate_model.rl.agent.DEFAULT_POLICY_ROOT`, the shipped policies)
     and return that folder. The copy holds :data:`SHIPPED_FILES`, its ``policy.zip`` without
     optimizer moments (:func:`scate_model.rl.train.slim_policy`), and is loaded once as an
-    :class:`~scate_model.rl.agent.RLAgent` before it replaces a folder already there: a copy
-    that does not load leaves the shipped policy as it was.
+    :class:`~scate_model.rl.agent.RLAgent` (as the benchmark loads it: weights as plain tensors,
+    no untrusted extra-channel factory) before it replaces a folder already there: a copy that
+    does not load leaves the shipped policy as it was.
 
     Raises:
         ValueError: ``method`` is not a plain name, or ``run`` is not a finished run (its
@@ -155,6 +158,12 @@ def _parser() -> argparse.ArgumentParser:
         "--time-limit-s", type=float, default=None, help="episode time limit (default: the env's)"
     )
     ev.add_argument("--json", type=Path, default=None, help="also write the results as JSON")
+    ev.add_argument(
+        "--trust-factory",
+        action="store_true",
+        help="run the extra-channel factory the policy's manifest names even if it is not one "
+        "this package ships (only for a policy folder you trust)",
+    )
     ev.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     sh = sub.add_parser("ship", help="copy a finished run into the shipped policies")
@@ -171,6 +180,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def _train(args: argparse.Namespace) -> int:
     from scate_gym.config import load_toml
+    from scate_gym.lock import folder_lock
     from scate_model.rl.train import make_train_config, train
 
     data: dict[str, Any] = {}
@@ -191,13 +201,14 @@ def _train(args: argparse.Namespace) -> int:
     config = make_train_config(data, **{k: v for k, v in flags.items() if v is not None})
     if args.steps is None and "steps" not in data:
         raise ValueError("give --steps N (total env steps) or steps = N in the --config file")
-    path = train(
-        config,
-        seed=args.seed,
-        out=args.out,
-        progress=not args.no_progress,
-        log=lambda line: print(line, file=sys.stderr, flush=True),
-    )
+    with folder_lock(args.out, command=args.command_line):
+        path = train(
+            config,
+            seed=args.seed,
+            out=args.out,
+            progress=not args.no_progress,
+            log=lambda line: print(line, file=sys.stderr, flush=True),
+        )
     print(f"wrote {path}; learning curve {args.out / 'learning_curve.png'}")
     return 0
 
@@ -211,7 +222,7 @@ def _eval(args: argparse.Namespace) -> int:
     if args.episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
     vehicle = load_vehicle(args.vehicle)
-    agent = RLAgent(args.policy, vehicle=vehicle)
+    agent = RLAgent(args.policy, vehicle=vehicle, trust_factory=args.trust_factory)
     lidar = args.lidar or agent.manifest["config"]["lidar"]
     bar = progress_bar(
         args.episodes * len(args.scenes), "eval", "episode", enabled=not args.no_progress
@@ -283,7 +294,9 @@ def _ship(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = _parser().parse_args(argv)
+    args.command_line = "scate-rl " + shlex.join(argv)
     commands = {"train": _train, "eval": _eval, "ship": _ship}
     try:
         _require_sb3()

@@ -12,7 +12,9 @@ Output folder of :func:`train`::
     learning_curve.png     episode return and evaluation rates against env steps
 
 Every file is written atomically (temp file + rename). Rerunning :func:`train` on the same folder
-with the same config and seed resumes from the last checkpoint (``steps`` may grow); CSV rows
+with the same config and seed resumes from the last checkpoint (``steps`` may grow; the one
+place that uses SB3's own ``load``, which unpickles, on a folder this run wrote: a policy is
+loaded for acting without unpickling, see :mod:`scate_model.rl.agent`); CSV rows
 after that checkpoint are dropped, so nothing is counted twice. A resumed run is not bitwise the
 uninterrupted one (the env and sampling RNG states are not checkpointed; the policy, optimiser and
 step count are).
@@ -48,6 +50,7 @@ from scate_gym.progress import progress_bar
 from scate_gym.terrain import load_scene
 from scate_gym.vehicle import load_vehicle
 from scate_model.rl.agent import LAST_CHECKPOINT, MANIFEST, POLICY_FILE, RLAgent
+from scate_model.rl.agent import policy_kwargs as network_kwargs
 from scate_model.rl.artifacts import (
     EVAL_CSV,
     TRAIN_CSV,
@@ -83,13 +86,7 @@ __all__ = [
 def _build_model(config: TrainConfig, venv: Any, seed: int) -> Any:
     from stable_baselines3 import PPO, SAC
 
-    from scate_model.rl.features import BevExtractor
-
-    policy_kwargs = {
-        "features_extractor_class": BevExtractor,
-        "features_extractor_kwargs": {"cnn_dim": config.cnn_dim, "vector_dim": config.vector_dim},
-        "net_arch": list(config.net_arch),
-    }
+    policy_kwargs = network_kwargs(config.as_dict())  # the network RLAgent rebuilds on load
     if config.algo == "ppo":
         return PPO(
             "MultiInputPolicy",

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import csv
+import io
 import json
 import shutil
+import zipfile
 from pathlib import Path
 
 import gymnasium as gym
@@ -18,7 +20,7 @@ from scate_gym.env import OUTCOMES
 from scate_gym.observations import BevEncoder
 from scate_gym.provenance import sha256_file
 from scate_gym.vehicle import load_vehicle
-from scate_model.rl.agent import PolicyMismatchError, RLAgent, policy_file
+from scate_model.rl.agent import PolicyMismatchError, RLAgent, UnsafePolicyError, policy_file
 from scate_model.rl.cli import main as cli_main
 from scate_model.rl.features import BevExtractor
 from scate_model.rl.train import (
@@ -165,7 +167,9 @@ def test_save_load_round_trip_gives_the_same_actions(tmp_path: Path) -> None:
 
     # The shipped file holds no optimizer moments; the model in memory keeps them.
     assert len(model.policy.optimizer.state) > 0
-    assert len(loaded.model.policy.optimizer.state) == 0
+    with zipfile.ZipFile(tmp_path / "policy.zip") as archive:
+        saved = torch.load(io.BytesIO(archive.read("policy.optimizer.pth")), weights_only=True)
+    assert saved["state"] == {} and saved["param_groups"]
     full = tmp_path / "full"
     full.mkdir()
     model.save(full / "policy.zip")
@@ -275,7 +279,9 @@ def test_extra_channel_factory_trains_saves_and_reloads(tmp_path: Path) -> None:
     finally:
         venv.close()
     save_policy(model, tmp_path, config=config, seed=0)
-    agent = RLAgent(tmp_path)  # rebuilds the hook from the manifest's import string
+    with pytest.raises(UnsafePolicyError, match="not one of"):  # a factory it does not ship
+        RLAgent(tmp_path)
+    agent = RLAgent(tmp_path, trust_factory=True)  # rebuilds the hook from its import string
     assert agent.encoder.channel_names[-1] == "quarter"
     raw, info = _raw_observations(1)[0]
     assert np.isfinite(agent.act(raw, info)).all()
