@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+import tracemalloc
 
 import gymnasium as gym
 import numpy as np
@@ -22,9 +23,17 @@ from scate_gym.terrain import SceneSpec, load_scene
 
 RESETS = 200
 WARMUP = 20
+TRACE_FROM = 160
+"""Resets ``WARMUP..TRACE_FROM`` are timed, ``TRACE_FROM..RESETS`` traced by ``tracemalloc``."""
 SIDE_M = 30.0
 GROWTH_MB = 48.0
-"""RSS growth allowed between the end of the warm-up and the last reset [MB]."""
+"""RSS growth allowed between the end of the warm-up and the last reset [MB] (RSS moves by
++-15 MB from reset to reset with the allocator's free lists; a leaked PyBullet client holds
+tens of MB)."""
+HEAP_GROWTH_MB = 4.0
+"""Growth of the Python heap (``tracemalloc``) allowed over the traced resets [MB]: the last
+terrain's arrays (under 1 MB) and nothing per reset. Objects that PyBullet keeps a reference
+to add about 0.15 MB per reset on this scene."""
 
 
 def _open_clients() -> int:
@@ -64,15 +73,19 @@ def test_200_resets_on_random_terrains_hold_memory_and_clients() -> None:
             if seed == WARMUP:
                 rss_warm = _rss_mb()
                 warm = time.perf_counter()
+            if seed == TRACE_FROM:
+                per_reset_s = (time.perf_counter() - warm) / (TRACE_FROM - WARMUP)
+                tracemalloc.start()
             env.reset(seed=seed)
             obs, *_ = env.step(np.array([0.5, 0.0], dtype=np.float32))
             assert np.isfinite(obs["state"]).all(), f"reset seed {seed}"
             terrains.add(env.unwrapped.terrain.seed)
             assert _open_clients() == before + 1, f"clients after reset seed {seed}"
+        heap_mb = tracemalloc.get_traced_memory()[0] / 2**20
         rss_end = _rss_mb()
         growth = rss_end - rss_warm
-        per_reset_s = (time.perf_counter() - warm) / (RESETS - WARMUP)
     finally:
+        tracemalloc.stop()
         env.close()
     assert _open_clients() == before
     lo, hi = scene.train_seeds
@@ -80,7 +93,11 @@ def test_200_resets_on_random_terrains_hold_memory_and_clients() -> None:
     print(
         f"\nsoak: {RESETS} resets; RSS {rss_base:.0f} MB before the env, {rss_end:.0f} MB with "
         f"it after the last reset ({rss_end - rss_base:.0f} MB for the env); growth after "
-        f"warm-up {growth:.1f} MB; {per_reset_s:.2f} s per reset (reset + one step)"
+        f"warm-up {growth:.1f} MB (Python heap {heap_mb:.1f} MB); {per_reset_s:.2f} s per reset "
+        "(reset + one step)"
+    )
+    assert heap_mb < HEAP_GROWTH_MB, (
+        f"the Python heap grew by {heap_mb:.1f} MB over {RESETS - TRACE_FROM} terrain rebuilds"
     )
     assert growth < GROWTH_MB, (
         f"RSS grew by {growth:.1f} MB over {RESETS - WARMUP} terrain rebuilds after warm-up"
