@@ -16,7 +16,9 @@ and its wall time, and records both in ``DIR/suite.json``. ``adopt SRC`` copies 
 of a revised suite the rows of an older folder whose episodes the suite still runs the same way.
 A run (or ``adopt``) holds the lock of ``--out`` while it writes (:mod:`scate_gym.lock`): a
 second one into the same folder exits 2 at once, naming the holder's pid and command;
-``report`` reads without it.
+``report`` reads without it. A worker that dies (a native crash, the OOM killer) costs one
+episode: it reruns once in a fresh worker, then becomes an ``error`` row naming the signal,
+and the suite goes on (``--retry-errors`` reruns it later); ``docs/robustness.md``.
 
 Every row names the sha256 of the checkpoint and policy its agent read. The report warns (and
 marks *stale* in its tables) a method whose rows were made with other files than the shipped
