@@ -34,8 +34,13 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from scate_gym.bench.digests import DigestAudit, audit_digests
-from scate_gym.bench.store import MANIFEST, METRIC_FIELDS, ResultsStore, path_file
-from scate_gym.bench.store import suite_from_manifest as suite_from_manifest
+from scate_gym.bench.store import (
+    MANIFEST,
+    METRIC_FIELDS,
+    ResultsStore,
+    path_file,
+    suite_from_manifest,
+)
 from scate_gym.io import atomic_write_bytes
 from scate_gym.semantics import SemanticClass
 
@@ -48,7 +53,6 @@ __all__ = [
     "audit_folder",
     "cell_stats",
     "paper_findings",
-    "suite_from_manifest",
     "wilson_interval",
     "write_report",
 ]

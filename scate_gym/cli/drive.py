@@ -51,11 +51,15 @@ __all__ = [
 ]
 
 LEARNED_POLICIES: tuple[str, ...] = checkpoint_methods("scate")
-"""The methods of :data:`scate_gym.methods.METHODS` that read the shipped ``scate`` checkpoint
-(ScaTE and its ablations): ``--checkpoint`` and ``--contact-share`` apply to them."""
+"""The methods of :data:`scate_gym.methods.METHODS` that read the shipped ``scate`` checkpoint:
+ScaTE and its ablations, one per cost policy of ``scate_model.nav.costs.POLICIES``."""
 
 POLICIES: tuple[str, ...] = tuple(METHODS)
 """What ``--policy`` accepts: every registered method."""
+
+_CHECKPOINT_METHODS = tuple(name for name, spec in METHODS.items() if spec.checkpoint is not None)
+"""The methods that read a shipped checkpoint: ``--checkpoint`` and ``--contact-share`` apply."""
+_LEARNED_LIST = ", ".join(_CHECKPOINT_METHODS)
 
 DEFAULT_AGENT = "scate_gym.agents:PurePursuitAgent"
 """The driver without ``--agent`` or ``--policy`` (``--policy pure_pursuit``)."""
@@ -75,8 +79,9 @@ def make_policy_agent(
     smppi: dict[str, Any] | None = None,
     contact_share: float | str | None = "auto",
 ) -> Any:
-    """The agent of ``--policy`` for ``vehicle``; ``scate_model`` is imported here, and only
-    for the SMPPI policies.
+    """The agent of ``--policy`` for ``vehicle``, built from its registry entry
+    (:data:`scate_gym.methods.METHODS`); ``scate_model`` is imported only for the methods
+    whose agent lives there.
 
     Args:
         policy: one of :data:`POLICIES`.
@@ -93,8 +98,6 @@ def make_policy_agent(
         ImportError: ``scate_model`` or torch cannot be imported (the message says how to
             install them).
     """
-    if policy not in POLICIES:
-        raise ValueError(f"unknown policy {policy!r}; known: {', '.join(POLICIES)}")
     spec = get_method(policy)
     kwargs: dict[str, Any] = {"seed": seed, **spec.kwargs}
     if spec.smppi and smppi:
@@ -112,8 +115,8 @@ def make_policy_agent(
         return load_agent(spec.agent, vehicle, **kwargs)
     except ImportError as exc:
         raise ImportError(f"--policy {policy}: {exc}; {_MODEL_HINT}") from exc
-    except ValueError as exc:
-        if "cannot load agent" in str(exc) and spec.agent.startswith("scate_model"):
+    except ValueError as exc:  # load_agent's "cannot load agent": an ImportError beneath
+        if isinstance(exc.__cause__, ImportError):
             raise ImportError(f"--policy {policy}: {exc}; {_MODEL_HINT}") from exc
         raise
 
@@ -173,9 +176,9 @@ def _parser() -> argparse.ArgumentParser:
 def _check_args(args: argparse.Namespace) -> str | None:
     """Why the options cannot work together (before anything is built), or ``None``."""
     smppi = args.policy is not None and METHODS[args.policy].smppi
-    learned = args.policy is not None and METHODS[args.policy].checkpoint is not None
+    learned = args.policy in _CHECKPOINT_METHODS
     if args.checkpoint is not None and not learned:
-        return f"--checkpoint is for the learned methods only ({', '.join(_learned())})"
+        return f"--checkpoint is for the learned methods only ({_LEARNED_LIST})"
     for flag, value in (("--samples", args.samples), ("--horizon", args.horizon)):
         if value is not None and not smppi:
             return f"{flag} is for the SMPPI policies only (--policy scate, oracle, ...)"
@@ -183,7 +186,7 @@ def _check_args(args: argparse.Namespace) -> str | None:
             return f"{flag} must be >= 1, got {value}"
     if args.contact_share is not None:
         if not learned:
-            return f"--contact-share is for the learned methods only ({', '.join(_learned())})"
+            return f"--contact-share is for the learned methods only ({_LEARNED_LIST})"
         if _contact_share(args.contact_share) is _BAD:
             return (
                 "--contact-share must be 'auto', 'none' or a number in (0, 1), got "
@@ -201,10 +204,6 @@ def _check_args(args: argparse.Namespace) -> str | None:
 
 
 _BAD = object()
-
-
-def _learned() -> tuple[str, ...]:
-    return tuple(name for name, spec in METHODS.items() if spec.checkpoint is not None)
 
 
 def _contact_share(text: str | None) -> Any:
@@ -260,7 +259,7 @@ def main(argv: list[str] | None = None) -> int:
     positions = np.asarray(log.positions_m)
     results = {**metrics.as_dict(), "bump_fraction": bump_fraction(terrain, positions)}
     driver = f"policy={args.policy}" if args.policy else f"agent={args.agent or DEFAULT_AGENT}"
-    if args.policy is not None and METHODS[args.policy].checkpoint is not None:
+    if args.policy in _CHECKPOINT_METHODS:
         driver += f" checkpoint={getattr(agent, 'checkpoint', args.checkpoint)}"
         costmap = getattr(agent, "costmap", None)
         if costmap is not None:

@@ -23,7 +23,13 @@ from scate_model.learn.calibrate import otsu_threshold, sample_tiles, sampled_ti
 from scate_model.learn.calibrate import tile_scores as _tile_scores
 from scate_model.learn.config import TrainConfig
 from scate_model.learn.data import TrainingData
-from scate_model.learn.evaluate import NEGATIVE_CLASSES, POSITIVE_CLASSES, auroc, evaluate
+from scate_model.learn.evaluate import (
+    NEGATIVE_CLASSES,
+    POSITIVE_CLASSES,
+    auroc,
+    classification_rates,
+    evaluate,
+)
 from scate_model.learn.predictor import Predictor
 
 __all__ = [
@@ -82,15 +88,11 @@ def balanced_accuracy(
 
 
 def _rates(score: np.ndarray, semantic: np.ndarray, t: float) -> dict[str, float]:
-    # compare in float64, as balanced_accuracy does: NumPy compares a float32 array with a
-    # Python float in float32, which moves a threshold that lies between two float32 values
-    score = np.asarray(score, dtype=np.float64)
-    terrain = np.isin(semantic, _TERRAIN)
-    obstacle = np.isin(semantic, _OBSTACLE)
-    trav = float((score[terrain] >= t).mean())
-    non = float((score[obstacle] < t).mean())
-    return {"threshold": float(t), "tpr_traversable": trav, "tpr_non_traversable": non,
-            "mean_tpr": 0.5 * (trav + non)}  # fmt: skip
+    """A rule's row: its threshold and :func:`~scate_model.learn.evaluate.classification_rates`
+    at it (compared in float64, as :func:`balanced_accuracy` does)."""
+    r = classification_rates(score, semantic, t)
+    keys = ("tpr_traversable", "tpr_non_traversable", "mean_tpr")
+    return {"threshold": float(t), **{k: r[k] for k in keys}}
 
 
 def scene_terrain(scene: str | Path) -> Terrain:

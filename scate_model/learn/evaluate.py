@@ -97,7 +97,9 @@ def classification_rates(
     Raises:
         ValueError: no terrain or no obstacle point.
     """
-    score, semantic = np.asarray(score), np.asarray(semantic)
+    # float64: NumPy compares a float32 array with a Python float in float32, which would move
+    # a threshold that lies between two float32 values (0.5 itself is exact either way)
+    score, semantic = np.asarray(score, dtype=np.float64), np.asarray(semantic)
     positive = np.isin(semantic, [int(c) for c in POSITIVE_CLASSES])
     negative = np.isin(semantic, [int(c) for c in NEGATIVE_CLASSES])
     if not positive.any() or not negative.any():
