@@ -13,13 +13,21 @@ ramp, settles on its brakes, then drives at full throttle, wheel straight. It *c
 chassis reaches ``rise_m`` up the ramp within the time limit without rolling over, touching the
 ground with the chassis, or sliding back. :func:`max_climb_angle_deg` bisects the angle.
 
+:func:`climb_limit_deg` is the measured limit that :mod:`scate_gym.ground_truth` uses: the
+from-rest figure (``run_up_m = 0``), taken from :data:`SHIPPED_CLIMB_DEG` for a shipped vehicle
+whose physics are unchanged, else from a cache file keyed by :func:`spec_digest`, else measured
+once (about a minute of one core) and written to that cache.
+
 Frames: world x along the ramp (uphill), z up; heights in metres, angles in degrees.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
+import json
 import math
+import os
 import sys
 import time
 from dataclasses import asdict, dataclass
@@ -37,13 +45,29 @@ from scate_gym.vehicle import GRAVITY_MPS2, VehicleSpec, load_vehicle, vehicle_n
 from scate_gym.world import World, WorldConfig, end_event
 
 __all__ = [
+    "SHIPPED_CLIMB_DEG",
     "ClimbTrial",
+    "cache_dir",
+    "climb_limit_deg",
     "climb_trial",
     "drive_torque_bound_deg",
     "main",
     "max_climb_angle_deg",
     "ramp_terrain",
+    "spec_digest",
 ]
+
+SHIPPED_CLIMB_DEG: dict[str, float] = {
+    "bf00c302a15567fe": 16.4453125,  # compact_car
+    "d5d463ec79a215df": 21.8203125,  # suv
+    "9b455a81268ca2f1": 16.4453125,  # offroad_6x6
+}
+"""Steepest ramp climbed from rest [deg] (``benchmarks/results/vehicles/limits.json``,
+``run_up_m = 0``), keyed by :func:`spec_digest` of the shipped vehicle TOML it was measured on.
+Editing a shipped vehicle's physics changes its digest, so its limit is measured again."""
+
+_NOT_PHYSICAL = ("name", "color_rgba", "lidar_mount_m")
+"""Spec fields that do not change how the vehicle drives; :func:`spec_digest` leaves them out."""
 
 
 @dataclass(frozen=True)
@@ -198,6 +222,59 @@ def drive_torque_bound_deg(spec: VehicleSpec) -> float:
     Traction and rolling resistance only lower it."""
     ratio = spec.drive_torque_nm / (spec.wheel_radius_m * spec.mass_kg * GRAVITY_MPS2)
     return math.degrees(math.asin(min(1.0, ratio)))
+
+
+def spec_digest(spec: VehicleSpec) -> str:
+    """The first 16 hex digits of the sha256 of ``spec``'s physical fields (all but its name,
+    colour and LiDAR mount), as sorted JSON: two TOMLs that drive alike share a digest."""
+    fields = {k: v for k, v in asdict(spec).items() if k not in _NOT_PHYSICAL}
+    text = json.dumps(fields, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def cache_dir() -> Path:
+    """Where measured limits are cached: ``$SCATE_GYM_CACHE_DIR`` if set, else
+    ``$XDG_CACHE_HOME/scate_gym`` (default ``~/.cache/scate_gym``), sub-folder ``limits``."""
+    root = os.environ.get("SCATE_GYM_CACHE_DIR")
+    if root is None:
+        xdg = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+        root = str(Path(xdg) / "scate_gym")
+    return Path(root) / "limits"
+
+
+def climb_limit_deg(spec: VehicleSpec, *, measure: bool = True) -> float:
+    """The steepest ramp ``spec`` climbs from rest [deg] (:func:`max_climb_angle_deg`, defaults).
+
+    Looked up in :data:`SHIPPED_CLIMB_DEG`, then in ``cache_dir() / f"{spec_digest(spec)}.json"``;
+    otherwise measured (about 10 climb trials, 20-60 s of one core) and cached atomically.
+
+    Raises:
+        LookupError: not known and ``measure`` is False.
+    """
+    digest = spec_digest(spec)
+    if digest in SHIPPED_CLIMB_DEG:
+        return SHIPPED_CLIMB_DEG[digest]
+    path = cache_dir() / f"{digest}.json"
+    try:
+        return float(json.loads(path.read_text())["max_climb_deg"])
+    except (OSError, ValueError, KeyError, TypeError):
+        pass  # absent or unreadable: measure again
+    if not measure:
+        raise LookupError(
+            f"no measured climb limit for vehicle {spec.name!r} (digest {digest}); call "
+            "climb_limit_deg(spec) with measure=True or run python -m scate_gym.limits"
+        )
+    angle, trials = max_climb_angle_deg(spec)
+    payload = {
+        "vehicle": spec.name,
+        "digest": digest,
+        "max_climb_deg": angle,
+        "run_up_m": 0.0,
+        "version": __version__,
+        "trials": [asdict(t) for t in trials],
+    }
+    atomic_write_json(path, payload)
+    return angle
 
 
 def main(argv: list[str] | None = None) -> int:
