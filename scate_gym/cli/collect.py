@@ -3,6 +3,10 @@
 Examples::
 
     scate-collect --vehicle suv --scene train --out data/suv_train
+    scate-collect --vehicle suv --scene random --terrain-seeds 0-199 --split train \
+        --runs 1 --out data/train_random/suv      # 200 train-split terrains, one run each
+    scate-collect --vehicle suv --scene random --terrain-seeds 1000000-1000004 --split test \
+        --runs 3 --seed 1 --out data/test_random/suv   # unseen terrains, for scate-eval
     scate-collect stats data/suv_train            # counts, forces, and data/suv_train/birds_eye.png
 
 A collection holds the lock of ``--out`` while it writes (:mod:`scate_gym.lock`): a second one
@@ -23,6 +27,7 @@ from scate_gym.collect.dataset import DatasetError, PUDataset
 from scate_gym.collect.pipeline import CollectConfig, collect
 from scate_gym.collect.runner import RunConfig
 from scate_gym.collect.stats import dataset_stats, format_stats, plot_birds_eye
+from scate_gym.collect.terrains import SPLITS, parse_seeds
 from scate_gym.lock import folder_lock
 
 __all__ = ["main"]
@@ -37,7 +42,19 @@ def _collect_parser() -> argparse.ArgumentParser:
     ap.add_argument("--vehicle", required=True, help="vehicle name or TOML path")
     ap.add_argument("--scene", required=True, help="scene name or TOML path")
     ap.add_argument("--out", required=True, type=Path, help="dataset folder")
-    ap.add_argument("--runs", type=int, default=8, help="independent runs (default 8)")
+    ap.add_argument(
+        "--terrain-seeds",
+        metavar="SEEDS",
+        help="terrains of a procedural scene: integers and inclusive ranges, e.g. 0-99,200 "
+        "(needs --split)",
+    )
+    ap.add_argument(
+        "--split",
+        choices=SPLITS,
+        help="the split --terrain-seeds lie in: train, val (the last tenth of the scene's train "
+        "seeds) or test (never for training)",
+    )
+    ap.add_argument("--runs", type=int, default=8, help="independent runs per terrain (8)")
     ap.add_argument("--run-duration-s", type=float, default=60.0, help="sim seconds per run")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--lidar", default="os128", help="LiDAR preset (default os128)")
@@ -84,6 +101,8 @@ def main(argv: list[str] | None = None) -> int:
             scene=args.scene,
             seed=args.seed,
             runs=args.runs,
+            terrain_seeds=None if args.terrain_seeds is None else parse_seeds(args.terrain_seeds),
+            split=args.split,
             lidar=args.lidar,
             run=RunConfig(
                 duration_s=args.run_duration_s,
@@ -105,8 +124,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"scate-collect: error: {exc}", file=sys.stderr)
         return 2
     c = manifest["counts"]
+    terrains = manifest["scene"].get("terrain_seeds")
+    n = len(terrains or [])
+    where = f" ({n} {manifest['scene']['split']} terrain{'s' * (n != 1)})" if n else ""
     print(
-        f"{args.out}: {c['points']} points, {c['positives']} positive "
+        f"{args.out}{where}: {c['points']} points, {c['positives']} positive "
         f"({100 * c['positives'] / max(c['points'], 1):.2f} %), {len(manifest['tiles'])} tiles, "
         f"{c['sim_time_s']:.0f} sim s, episode ends: {c['events'] or 'none'}"
     )

@@ -3,7 +3,8 @@
 Layout of a dataset folder::
 
     manifest.json                 schema version, package version, vehicle spec, scene, seeds,
-                                  config, counts, and the sha256 of every file below
+                                  config, counts, and the sha256 of every file below; the
+                                  scene's terrain seed(s), split and terrain digests
     runs/run_00000.npz            one collection run (RunRecord): voxel map and wheel tracks
     tiles/tile_+002_-001.npz      the fused, labelled cloud of one tile (see TILE_FIELDS)
     tiles/tile_+002_-001.semantic.npy
@@ -182,6 +183,31 @@ class PUDataset:
     @property
     def num_wheels(self) -> int:
         return 2 * len(self.manifest["vehicle"]["axles_x_m"])
+
+    @property
+    def split(self) -> str | None:
+        """The seed split of a procedural scene's dataset (``train``, ``val``, ``test``);
+        ``None`` for a fixed-layout scene."""
+        return self.manifest.get("scene", {}).get("split")
+
+    @property
+    def terrain_seeds(self) -> list[int]:
+        """The terrain seeds of the dataset, in collection order (one for a fixed scene).
+
+        Raises:
+            DatasetError: the manifest records no scene (a dataset not made by scate-collect).
+        """
+        from scate_gym.collect.terrains import dataset_terrain_seeds
+
+        if "scene" not in self.manifest:
+            raise DatasetError(f"{self.folder / 'manifest.json'} records no scene and seeds")
+        return dataset_terrain_seeds(self.manifest)
+
+    def tile_terrain_seed(self, index: int) -> int:
+        """The seed of the terrain tile ``index`` was collected on (see :attr:`terrain_seeds`
+        for the errors)."""
+        seed = self.tiles[index].get("terrain_seed")
+        return int(seed) if seed is not None else self.terrain_seeds[0]
 
     def load_tile(self, index: int) -> dict[str, np.ndarray]:
         """Arrays :data:`TILE_FIELDS` of tile ``index`` (sha256 checked)."""

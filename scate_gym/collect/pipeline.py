@@ -1,9 +1,14 @@
 """``collect(config, out_dir)``: drive, fuse, label and write a PU dataset, resumably.
 
-Runs are independent units seeded by ``SeedSequence([seed, run_index])``: a run already on disk
-(and matching the manifest) is skipped, so an interrupted collection resumes without losing or
-duplicating work, and the result equals an uninterrupted one. The fused map, the labels and the
-tiles are rebuilt from the run files whenever the set of runs changes.
+Runs are independent units: on a fixed-layout scene run ``i`` is seeded by
+``SeedSequence([seed, i])``; on a procedural scene, whose terrains are listed in
+``terrain_seeds`` (one split, :mod:`scate_gym.collect.terrains`), run ``i`` of terrain ``t``
+by ``SeedSequence([seed, t, i])``, and its files carry the prefix ``s<t>_`` (seven digits:
+``runs/s1000000_run_00000.npz``, ``tiles/s1000000_tile_+000_+000.npz``). A run already on
+disk (and matching the manifest) is skipped, so an interrupted collection resumes without
+losing or duplicating work, and the result equals an uninterrupted one. A terrain's tiles are
+built from its runs once they are all on disk, and rebuilt whenever that set of runs changes;
+every tile entry names its ``terrain_seed``.
 """
 
 from __future__ import annotations
@@ -28,12 +33,19 @@ from scate_gym.collect.dataset import (
 from scate_gym.collect.labelling import LABEL_FIELDS, label_points, wheel_tracks
 from scate_gym.collect.mapping import merge_voxel_maps
 from scate_gym.collect.runner import RunConfig, collect_run
+from scate_gym.collect.terrains import (
+    SPLITS,
+    TerrainMismatchError,
+    check_terrain_seeds,
+    terrain_digest,
+)
 from scate_gym.lidar import LidarConfig, make_lidar_config
 from scate_gym.lock import folder_entries
 from scate_gym.progress import progress_bar
 from scate_gym.provenance import run_header, sha256_file
 from scate_gym.semantics import SemanticClass
 from scate_gym.terrain import Terrain, generate, load_scene
+from scate_gym.terrain_spec import SceneSpec
 from scate_gym.vehicle import VehicleSpec, load_vehicle
 
 __all__ = ["CollectConfig", "build_tiles", "collect"]
@@ -46,24 +58,50 @@ class CollectConfig:
     vehicle: str
     scene: str
     seed: int = 0
-    """Seed of the runs; also the terrain seed of scenes without a fixed layout."""
+    """Seed of the runs."""
     runs: int = 8
+    """Runs per terrain."""
     lidar: Any = "os128"
     """LiDAR preset name or a dict of ``LidarConfig`` fields."""
     run: RunConfig = field(default_factory=RunConfig)
     tile_m: float = 25.0
     margin_m: float = 8.0
+    terrain_seeds: tuple[int, ...] | None = None
+    """Terrains of a procedural scene, in collection order; ``None`` for a fixed layout."""
+    split: str | None = None
+    """The split ``terrain_seeds`` lie in (``train``, ``val``, ``test``); with them only."""
 
     def __post_init__(self) -> None:
         if self.runs < 1:
             raise ValueError(f"runs must be >= 1, got {self.runs}")
         if self.tile_m <= 0 or self.margin_m < 0:
             raise ValueError("tile_m must be > 0 and margin_m >= 0")
+        if (self.terrain_seeds is None) != (self.split is None):
+            raise ValueError(
+                "terrain_seeds and split go together: give both (a procedural scene) or neither "
+                f"(a fixed layout); got terrain_seeds={self.terrain_seeds}, split={self.split!r}"
+            )
+        if self.split is not None and self.split not in SPLITS:
+            raise ValueError(f"unknown split {self.split!r}; valid splits are {list(SPLITS)}")
+        if self.terrain_seeds is not None:
+            seeds = self.terrain_seeds
+            if not seeds or len(set(seeds)) != len(seeds):
+                raise ValueError(f"terrain_seeds must be distinct and non-empty, got {seeds}")
+            object.__setattr__(self, "terrain_seeds", tuple(int(t) for t in seeds))
+
+    @property
+    def multi_terrain(self) -> bool:
+        """True for a procedural scene's collection (``terrain_seeds`` given)."""
+        return self.terrain_seeds is not None
 
     def as_json(self) -> dict[str, Any]:
+        """The config as JSON values; ``terrain_seeds`` and ``split`` only where given, so a
+        fixed-layout collection's config reads as it always did."""
         d = dataclasses.asdict(self)
         lidar = self.lidar
         d["lidar"] = lidar if isinstance(lidar, (str, dict)) else dataclasses.asdict(lidar)
+        if self.terrain_seeds is None:
+            del d["terrain_seeds"], d["split"]
         return json_clean(d)
 
 
@@ -76,23 +114,47 @@ def json_clean(value: Any) -> Any:
     return value
 
 
-def _setup(config: CollectConfig) -> tuple[VehicleSpec, Terrain, LidarConfig]:
+def _terrain_seeds(config: CollectConfig, spec: SceneSpec) -> list[int]:
+    """The terrain seeds to collect; checks them against the scene's splits."""
+    if spec.layout_seed is not None:
+        if config.multi_terrain:
+            raise ValueError(
+                f"scene {spec.name!r} has a fixed layout (layout_seed = {spec.layout_seed}); "
+                "terrain seeds and a split are for procedural scenes such as 'random'"
+            )
+        return [int(spec.layout_seed)]
+    if not config.multi_terrain:
+        raise ValueError(
+            f"scene {spec.name!r} is procedural: name its terrains and their split, e.g. "
+            "--terrain-seeds 0-9 --split train (terrain_seeds=..., split=...)"
+        )
+    assert config.terrain_seeds is not None and config.split is not None
+    check_terrain_seeds(spec, config.terrain_seeds, config.split)
+    return list(config.terrain_seeds)
+
+
+def _setup(config: CollectConfig) -> tuple[VehicleSpec, SceneSpec, list[int], LidarConfig]:
     vehicle = load_vehicle(config.vehicle)
     spec = load_scene(config.scene)
     lidar = make_lidar_config(config.lidar)
-    seed = spec.layout_seed if spec.layout_seed is not None else config.seed
-    return vehicle, generate(spec, seed), lidar
+    return vehicle, spec, _terrain_seeds(config, spec), lidar
 
 
-def _new_manifest(config: CollectConfig, vehicle: VehicleSpec, terrain: Terrain) -> dict:
+def _new_manifest(config: CollectConfig, vehicle: VehicleSpec, spec: SceneSpec) -> dict:
     header = run_header()
+    scene: dict[str, Any] = {"name": spec.name}
+    if config.multi_terrain:
+        scene.update(split=config.split, terrain_seeds=list(config.terrain_seeds or ()))
+    else:
+        scene["terrain_seed"] = int(spec.layout_seed)  # type: ignore[arg-type]
+    scene["terrain_sha256"] = {}
     return {
         "schema_version": SCHEMA_VERSION,
         **header,
         "python": header["versions"]["python"],
         "config": config.as_json(),
         "vehicle": json_clean(dataclasses.asdict(vehicle)),
-        "scene": {"name": terrain.name, "terrain_seed": terrain.seed},
+        "scene": scene,
         "runs": {},
     }
 
@@ -119,6 +181,21 @@ def _check_folder(out: Path, config: CollectConfig) -> dict | None:
     return manifest
 
 
+def _terrain(spec: SceneSpec, seed: int, manifest: dict, out: Path) -> Terrain:
+    """Generate terrain ``seed`` and record (or check) its digest in the manifest."""
+    terrain = generate(spec, seed)
+    digest = terrain_digest(terrain)
+    known = manifest["scene"].setdefault("terrain_sha256", {})
+    if known.get(str(seed), digest) != digest:
+        raise TerrainMismatchError(
+            f"terrain {seed} of scene {spec.name!r} generates differently from the one the runs "
+            f"in {out} were collected on: the scene file or the terrain generator changed; "
+            "use a new --out folder"
+        )
+    known[str(seed)] = digest
+    return terrain
+
+
 def collect(
     config: CollectConfig,
     out_dir: str | Path,
@@ -130,78 +207,153 @@ def collect(
     """Collect (or resume) a dataset in ``out_dir``; returns the final manifest.
 
     ``record``: write the first run collected in this call to this Rerun ``.rrd`` file.
+    ``on_run_done(k)`` is called after the ``k``-th run (counted over all terrains, from 0) is
+    written.
 
     Raises:
-        ValueError: unknown vehicle, scene or LiDAR preset (before anything is written).
+        ValueError: unknown vehicle, scene, LiDAR preset or split; terrain seeds on a fixed
+            layout, none on a procedural scene, or seeds outside their split (a test-split seed
+            for ``train`` or ``val`` is named as such); all before anything is written.
         DatasetError: ``out_dir`` holds another configuration, another schema version, or a
             corrupt run file (named; nothing is deleted).
+        TerrainMismatchError: a terrain generates differently from the one already collected.
     """
     out = Path(out_dir)
-    vehicle, terrain, lidar = _setup(config)
-    manifest = _check_folder(out, config) or _new_manifest(config, vehicle, terrain)
+    vehicle, spec, seeds, lidar = _setup(config)
+    manifest = _check_folder(out, config) or _new_manifest(config, vehicle, spec)
     out.mkdir(parents=True, exist_ok=True)
     write_manifest(out, manifest)
-    total_s = config.runs * config.run.duration_s
+    total_s = len(seeds) * config.runs * config.run.duration_s
+    label = f"{config.vehicle} on {config.scene}"
+    if config.multi_terrain:
+        label += f" ({len(seeds)} {config.split} terrains)"
     bar = progress_bar(
         total_s,
-        f"{config.vehicle} on {config.scene}",
+        label,
         "sim s",
         enabled=progress,
         bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} sim s [{elapsed}<{remaining}]",
     )
+    count = 0
     try:
-        for i in range(config.runs):
-            name = f"run_{i:05d}.npz"
-            path = out / "runs" / name
-            if path.exists():
-                known = manifest["runs"].get(name)
-                load_run(path, known["sha256"] if known else None)  # verifies the file
-                if not known:  # written, then interrupted before the manifest update
-                    manifest["runs"][name] = {"sha256": sha256_file(path)}
-                    write_manifest(out, manifest)
-                bar.update(config.run.duration_s)
-                continue
-            run = collect_run(
-                terrain,
-                vehicle,
-                lidar,
-                config.run,
-                np.random.SeedSequence([config.seed, i]),
-                start_at_scene_start=(i == 0),
-                progress=bar.update,
-                record=record,
-            )
-            record = None  # only the first run collected here
-            sha = save_run(path, run)
-            manifest["runs"][name] = {
-                "sha256": sha,
-                "voxels": len(run.voxels),
-                "sim_time_s": run.sim_time_s,
-                "events": run.events,
-            }
-            write_manifest(out, manifest)
-            if on_run_done is not None:
-                on_run_done(i)
+        for seed in seeds:
+            prefix = f"s{seed:07d}_" if config.multi_terrain else ""
+            terrain: Terrain | None = None
+            for i in range(config.runs):
+                name = f"{prefix}run_{i:05d}.npz"
+                path = out / "runs" / name
+                if path.exists():
+                    known = manifest["runs"].get(name)
+                    load_run(path, known["sha256"] if known else None)  # verifies the file
+                    if not known:  # written, then interrupted before the manifest update
+                        manifest["runs"][name] = {"sha256": sha256_file(path)}
+                        write_manifest(out, manifest)
+                    bar.update(config.run.duration_s)
+                    count += 1
+                    continue
+                if terrain is None:
+                    terrain = _terrain(spec, seed, manifest, out)
+                entropy = [config.seed, seed, i] if config.multi_terrain else [config.seed, i]
+                run = collect_run(
+                    terrain,
+                    vehicle,
+                    lidar,
+                    config.run,
+                    np.random.SeedSequence(entropy),
+                    start_at_scene_start=(i == 0),
+                    progress=bar.update,
+                    record=record,
+                )
+                record = None  # only the first run collected here
+                sha = save_run(path, run)
+                manifest["runs"][name] = {
+                    "sha256": sha,
+                    "voxels": len(run.voxels),
+                    "sim_time_s": run.sim_time_s,
+                    "events": run.events,
+                }
+                if config.multi_terrain:
+                    manifest["runs"][name]["terrain_seed"] = seed
+                write_manifest(out, manifest)
+                if on_run_done is not None:
+                    on_run_done(count)
+                count += 1
+            if config.multi_terrain:
+                _build_terrain(out, config, vehicle, manifest, seed, prefix)
     finally:
         bar.close()
+    if config.multi_terrain:
+        if "tiles" not in manifest:
+            per = [manifest["terrains"][str(t)] for t in seeds]
+            manifest["tiles"] = [tile for p in per for tile in p["tiles"]]
+            manifest["counts"] = _sum_counts([p["counts"] for p in per])
+            write_manifest(out, manifest)
+        return manifest
     inputs = sorted(v["sha256"] for v in manifest["runs"].values())
     if manifest.get("build", {}).get("inputs") != inputs or "tiles" not in manifest:
         manifest.update(build_tiles(out, config, vehicle, manifest))
+        for tile in manifest["tiles"]:
+            tile["terrain_seed"] = seeds[0]
         manifest["build"] = {"inputs": inputs}
         write_manifest(out, manifest)
     return manifest
 
 
+def _build_terrain(
+    out: Path, config: CollectConfig, vehicle: VehicleSpec, manifest: dict, seed: int, prefix: str
+) -> None:
+    """Build the tiles of terrain ``seed`` from its runs unless they are built from these
+    very runs already; records them under ``manifest["terrains"][str(seed)]``."""
+    names = [f"{prefix}run_{i:05d}.npz" for i in range(config.runs)]
+    inputs = sorted(manifest["runs"][n]["sha256"] for n in names)
+    terrains = manifest.setdefault("terrains", {})
+    if terrains.get(str(seed), {}).get("inputs") == inputs:
+        return
+    manifest.pop("tiles", None)  # the dataset is unfinished until every terrain is built
+    built = build_tiles(out, config, vehicle, manifest, runs=names, prefix=prefix)
+    for tile in built["tiles"]:
+        tile["terrain_seed"] = seed
+    terrains[str(seed)] = {**built, "inputs": inputs}
+    write_manifest(out, manifest)
+
+
+def _sum_counts(parts: list[dict[str, Any]]) -> dict[str, Any]:
+    """The counts of several terrains' tiles together."""
+    per_class: dict[str, int] = {}
+    for p in parts:
+        for name, n in p["per_class"].items():
+            per_class[name] = per_class.get(name, 0) + n
+    order = [c.name for c in SemanticClass]
+    return {
+        "points": sum(p["points"] for p in parts),
+        "positives": sum(p["positives"] for p in parts),
+        "positives_per_wheel": np.sum([p["positives_per_wheel"] for p in parts], axis=0)
+        .astype(int)
+        .tolist(),
+        "per_class": {k: per_class[k] for k in order if k in per_class},
+        "sim_time_s": float(sum(p["sim_time_s"] for p in parts)),
+        "events": [e for p in parts for e in p["events"]],
+    }
+
+
 def build_tiles(
-    out: Path, config: CollectConfig, vehicle: VehicleSpec, manifest: dict
+    out: Path,
+    config: CollectConfig,
+    vehicle: VehicleSpec,
+    manifest: dict,
+    *,
+    runs: list[str] | None = None,
+    prefix: str = "",
 ) -> dict[str, Any]:
-    """Fuse all runs, label the points and write the tiles; returns manifest entries."""
-    names = sorted(manifest["runs"])
-    runs = [load_run(out / "runs" / n, manifest["runs"][n]["sha256"]) for n in names]
-    voxels = merge_voxel_maps([r.voxels for r in runs])
+    """Fuse the runs named in ``runs`` (default: all of the manifest's), label the points and
+    write the tiles, their names starting with ``prefix``; returns manifest entries (``tiles``,
+    ``counts``)."""
+    names = sorted(manifest["runs"]) if runs is None else sorted(runs)
+    loaded = [load_run(out / "runs" / n, manifest["runs"][n]["sha256"]) for n in names]
+    voxels = merge_voxel_maps([r.voxels for r in loaded])
     points = voxels.points
     half_width = 0.5 * vehicle.wheel_width_m
-    tracks = wheel_tracks(runs, spacing_m=0.5 * half_width)
+    tracks = wheel_tracks(loaded, spacing_m=0.5 * half_width)
     labels = label_points(points, tracks, radius_m=half_width)
     positive = np.any(np.isfinite(labels["force_peak_n"]), axis=1)
     track_xy = np.concatenate([t.xyz[:, :2] for t in tracks]) if tracks else np.zeros((0, 2))
@@ -232,7 +384,7 @@ def build_tiles(
             "track_xy": track_xy[in_tile].astype(np.float32),
             **{k: labels[k][sel] for k in LABEL_FIELDS},
         }
-        name = f"tile_{cx:+04d}_{cy:+04d}"
+        name = f"{prefix}tile_{cx:+04d}_{cy:+04d}"
         file, sha, sem_file, sem_sha = write_tile(out, name, arrays, voxels.classes[sel])
         tiles.append(
             {
@@ -257,7 +409,7 @@ def build_tiles(
             SemanticClass(c).name: int((voxels.classes == c).sum())
             for c in np.unique(voxels.classes).tolist()
         },
-        "sim_time_s": float(sum(r.sim_time_s for r in runs)),
-        "events": [e for r in runs for e in r.events],
+        "sim_time_s": float(sum(r.sim_time_s for r in loaded)),
+        "events": [e for r in loaded for e in r.events],
     }
     return {"tiles": tiles, "counts": counts}

@@ -193,12 +193,13 @@ def _train_into(args: argparse.Namespace, out: Path, work: Path) -> int:
 
     from scate_gym.collect.dataset import DatasetError
     from scate_model.learn.checkpoint import CheckpointError
-    from scate_model.learn.data import DataError, TrainingData
+    from scate_model.learn.data import DataError, TrainingData, check_trainable
 
     try:
         overrides = {"method": args.method, "steps": args.steps, "seed": args.seed}
         config = load_train_config(args.config or args.method, **overrides)
         data = TrainingData(args.data, config.regression_target)
+        check_trainable(data.manifest, args.data)
     except (ValueError, FileNotFoundError, DatasetError, DataError) as exc:
         print(f"scate-train: {exc}", file=sys.stderr)
         return 2

@@ -27,11 +27,24 @@ from scate_gym.vehicle import GRAVITY_MPS2
 from scate_model.learn.config import ModelConfig
 from scate_model.learn.neighbours import CloudLevels, levels_for
 
-__all__ = ["Crop", "DataError", "TrainingData", "state_features"]
+__all__ = ["Crop", "DataError", "TrainingData", "check_trainable", "state_features"]
 
 
 class DataError(ValueError):
     """A dataset cannot be used for training (message names what is wrong)."""
+
+
+def check_trainable(manifest: dict[str, Any], folder: str | Path = "") -> None:
+    """Raise :class:`DataError` if a dataset's terrains are of a procedural scene's ``test``
+    split: test terrains are for evaluation only, never for training or model choice
+    (:mod:`scate_gym.collect.terrains`)."""
+    scene = manifest.get("scene", {})
+    if scene.get("split") == "test":
+        raise DataError(
+            f"dataset {folder} holds test-split terrains of scene {scene.get('name')!r} "
+            f"(seeds {scene.get('terrain_seeds', [])[:5]}...): test terrains are for scate-eval "
+            "only; train on a --split train collection"
+        )
 
 
 def state_features(speed_mps: np.ndarray, heading_rad: np.ndarray, top_speed_mps: float):

@@ -16,6 +16,16 @@ for obstacles):
   classes (a collapse onto "traversable" gives 0.6 there). This is the diagnostic: it shows
   which terrain a vehicle rates non-traversable (bumps, potholes and slopes it never drove).
 
+Per-vehicle ground truth (``truth=``, :class:`TerrainTruth`): the semantic answer is the same
+for every vehicle, but whether a vehicle can drive a bump depends on the vehicle. With a truth,
+every point also gets its own vehicle's label (:func:`scate_gym.ground_truth.point_labels` on
+the terrain the point was collected on, rebuilt from the dataset's manifest: obstacle points
+are never traversable), and the result adds ``auroc_gt`` and ``mean_tpr_gt`` (the paper's mean
+TPR on those labels: mean of the rates of truly traversable points scored >= threshold and of
+truly non-traversable points scored < threshold), and per semantic class the share of points
+the map calls traversable beside the share the truth does (``class_shares``). A dataset of
+several terrains is scored pooled and per terrain (``per_terrain``).
+
 Regression: on the eval dataset's positives (the vehicle's own wheel contacts on the eval
 scene, never seen in training), per labelled (point, wheel): Gaussian NLL of the label / static
 load, mean absolute error of the mean relative to the static wheel load, and the coverage of the
@@ -24,12 +34,11 @@ one-sigma interval (0.683 for a calibrated Gaussian).
 
 from __future__ import annotations
 
-import csv
 import io
-from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -42,16 +51,29 @@ from scate_model.learn.data import TrainingData
 from scate_model.learn.losses import gaussian_nll
 from scate_model.learn.predictor import Predictor
 
+if TYPE_CHECKING:
+    from scate_gym.terrain import Terrain
+    from scate_gym.vehicle import VehicleSpec
+
 __all__ = [
     "NEGATIVE_CLASSES",
     "POSITIVE_CLASSES",
+    "CloudPrediction",
     "EvalResult",
+    "PointTruth",
+    "TerrainTruth",
     "auroc",
+    "class_shares",
     "classification_rates",
+    "dataset_label",
     "evaluate",
     "plot_cloud",
-    "write_table",
+    "truth_rates",
 ]
+
+PointTruth = Callable[[int, np.ndarray, np.ndarray], np.ndarray]
+"""``truth(terrain_seed, points_xyz (N, 3) world frame [m], semantic (N,)) -> (N,) bool``: is
+each point traversable for the evaluated vehicle (obstacle-class points: False)."""
 
 POSITIVE_CLASSES = (
     SemanticClass.GROUND,
@@ -151,29 +173,230 @@ class EvalResult:
     checkpoint: str = ""
     data: str = ""
     extra: dict[str, float] = field(default_factory=dict)
+    threshold: float = 0.5
+    """Score at or above which a point is called traversable."""
+    scene: str = ""
+    """The dataset's label: its scene, and for a procedural scene its split and terrain seeds
+    (:func:`dataset_label`)."""
+    split: str = ""
+    """The dataset's seed split (``train``, ``val``, ``test``); empty for a fixed scene."""
+    terrain_seeds: list[int] = field(default_factory=list)
+    auroc_gt: float = float("nan")
+    """AUROC against the vehicle's own ground truth (NaN without a truth or with one class)."""
+    mean_tpr_gt: float = float("nan")
+    """The paper's mean TPR against the vehicle's own ground truth."""
+    tpr_gt_traversable: float = float("nan")
+    """Share of the points the vehicle's truth calls traversable scored >= threshold."""
+    tpr_gt_non_traversable: float = float("nan")
+    """Share of the points the vehicle's truth calls non-traversable scored < threshold."""
+    class_shares: dict[str, dict[str, float]] = field(default_factory=dict)
+    """Per semantic class: ``points``, ``map_traversable`` (share scored >= threshold) and,
+    with a truth, ``truth_traversable`` (share the vehicle's truth calls traversable)."""
+    per_terrain: dict[str, dict[str, float]] = field(default_factory=dict)
+    """Per terrain seed (a string): ``points``, ``auroc``, ``mean_tpr``, ``auroc_gt``,
+    ``mean_tpr_gt`` (NaN where a class is missing on that terrain)."""
+    group: int = -1
+    """Index of the group of training draws this result is pooled with in the tables; -1:
+    a row of its own (:mod:`scate_model.learn.table`)."""
 
 
 @dataclass
 class CloudPrediction:
-    """Per core point of the eval cloud: xyz (N, 3) [m], semantic (N,), score (N,), predicted
-    mean force / static load averaged over wheels at the reference state (N,)."""
+    """Per core point of the eval cloud: xyz (N, 3) world frame [m], semantic (N,), score (N,),
+    predicted mean force / static load averaged over wheels at the reference state (N,), the
+    terrain seed of each point (N,) int64 and, with a truth, its label (N,) bool."""
 
     xyz: np.ndarray
     semantic: np.ndarray
     score: np.ndarray
     force_rel: np.ndarray
+    terrain_seed: np.ndarray | None = None
+    truth: np.ndarray | None = None
+
+
+def _auroc_or_nan(score: np.ndarray, label: np.ndarray) -> float:
+    label = np.asarray(label, dtype=bool)
+    return auroc(score, label) if label.any() and not label.all() else float("nan")
+
+
+def truth_rates(
+    score: np.ndarray, truth: np.ndarray, semantic: np.ndarray, threshold: float = 0.5
+) -> dict[str, float]:
+    """Table I against a vehicle's own ground truth.
+
+    Args:
+        score: (N,) normal scores.
+        truth: (N,) bool, traversable for the vehicle.
+        semantic: (N,) classes; points of neither terrain nor obstacle classes are ignored.
+
+    Returns:
+        ``auroc_gt``, ``mean_tpr_gt`` (mean of the two rates below), ``tpr_gt_traversable``
+        (truly traversable points scored >= threshold), ``tpr_gt_non_traversable`` (the
+        others scored < threshold); NaN where a side has no point.
+
+    Raises:
+        ValueError: the arrays differ in length.
+    """
+    score = np.asarray(score, dtype=np.float64)
+    truth, semantic = np.asarray(truth, dtype=bool), np.asarray(semantic)
+    if not len(score) == len(truth) == len(semantic):
+        raise ValueError(
+            f"score, truth and semantic must be of one length, got {len(score)}, {len(truth)} "
+            f"and {len(semantic)}"
+        )
+    known = np.isin(semantic, [int(c) for c in (*POSITIVE_CLASSES, *NEGATIVE_CLASSES)])
+    s, t = score[known], truth[known]
+    trav = float((s[t] >= threshold).mean()) if t.any() else float("nan")
+    non = float((s[~t] < threshold).mean()) if (~t).any() else float("nan")
+    return {
+        "auroc_gt": _auroc_or_nan(s, t),
+        "mean_tpr_gt": 0.5 * (trav + non),
+        "tpr_gt_traversable": trav,
+        "tpr_gt_non_traversable": non,
+    }
+
+
+def class_shares(
+    score: np.ndarray,
+    semantic: np.ndarray,
+    truth: np.ndarray | None = None,
+    threshold: float = 0.5,
+) -> dict[str, dict[str, float]]:
+    """Per semantic class present: ``points``, ``map_traversable`` (the share of its points
+    scored >= threshold) and, given ``truth`` (N,) bool, ``truth_traversable`` (the share the
+    vehicle's ground truth calls traversable). "The compact car's map rejects bumps the 6x6's
+    accepts" reads as BUMP ``map_traversable`` of the two vehicles."""
+    score, semantic = np.asarray(score, dtype=np.float64), np.asarray(semantic)
+    out: dict[str, dict[str, float]] = {}
+    for c in (*POSITIVE_CLASSES, *NEGATIVE_CLASSES):
+        sel = semantic == int(c)
+        if not sel.any():
+            continue
+        entry = {
+            "points": int(sel.sum()),
+            "map_traversable": float((score[sel] >= threshold).mean()),
+        }
+        if truth is not None:
+            entry["truth_traversable"] = float(np.asarray(truth, dtype=bool)[sel].mean())
+        out[c.name] = entry
+    return out
+
+
+class TerrainTruth:
+    """The per-vehicle ground truth of a dataset's points (a :data:`PointTruth`).
+
+    Rebuilds each terrain of the dataset from its manifest
+    (:func:`scate_gym.collect.terrains.dataset_terrain`, digest checked) once, and labels points
+    with ``labeller(terrain, spec, points_xyz, semantic)``, by default
+    :func:`scate_gym.ground_truth.point_labels`.
+
+    Args:
+        manifest: the dataset's manifest.
+        spec: the vehicle to label for (default: the manifest's vehicle, the one that drove).
+        labeller: replaces :func:`scate_gym.ground_truth.point_labels` (tests, other truths).
+
+    Raises:
+        ValueError: the manifest records no scene that can be rebuilt.
+        ImportError: no ``labeller`` given and :mod:`scate_gym.ground_truth` is missing.
+    """
+
+    def __init__(
+        self,
+        manifest: dict[str, Any],
+        spec: VehicleSpec | None = None,
+        labeller: Callable[[Terrain, VehicleSpec, np.ndarray, np.ndarray], np.ndarray]
+        | None = None,
+    ) -> None:
+        from scate_gym.config import from_dict
+        from scate_gym.vehicle import VehicleSpec
+
+        if "scene" not in manifest or "scene" not in manifest.get("config", {}):
+            raise ValueError(
+                "the dataset's manifest records no scene and terrain seed (not a scate-collect "
+                "dataset of a scene): no ground truth can be built for it"
+            )
+        if labeller is None:
+            from scate_gym.ground_truth import ground_truth, point_labels
+
+            grids: dict[int, Any] = {}  # one GroundTruth per terrain, reused for every call
+
+            def labeller(terrain: Terrain, spec: VehicleSpec, xyz: np.ndarray, sem: np.ndarray):
+                if terrain.seed not in grids:
+                    grids[terrain.seed] = ground_truth(terrain, spec)
+                return point_labels(terrain, spec, xyz, sem, truth=grids[terrain.seed])
+
+        self.manifest = manifest
+        self.spec = spec if spec is not None else from_dict(VehicleSpec, manifest["vehicle"])
+        self.labeller = labeller
+        self._terrains: dict[int, Terrain] = {}
+        self._labels: dict[tuple[int, str], np.ndarray] = {}
+
+    def terrain(self, seed: int) -> Terrain:
+        """The rebuilt terrain of ``seed`` (cached)."""
+        from scate_gym.collect.terrains import dataset_terrain
+
+        if seed not in self._terrains:
+            self._terrains[seed] = dataset_terrain(self.manifest, seed)
+        return self._terrains[seed]
+
+    def __call__(self, seed: int, points_xyz: np.ndarray, semantic: np.ndarray) -> np.ndarray:
+        """(N,) bool labels of ``points_xyz`` (N, 3) world frame [m] with classes ``semantic``
+        (N,) on terrain ``seed``; the same points again (every checkpoint of a vehicle scores
+        the same cloud) come from a cache."""
+        import hashlib
+
+        points_xyz, semantic = np.asarray(points_xyz), np.asarray(semantic)
+        digest = hashlib.sha256(points_xyz.tobytes() + semantic.tobytes()).hexdigest()
+        key = (int(seed), digest)
+        if key not in self._labels:
+            labels = np.asarray(
+                self.labeller(self.terrain(int(seed)), self.spec, points_xyz, semantic)
+            )
+            if labels.shape != (len(points_xyz),):
+                raise ValueError(
+                    f"the ground truth gave labels of shape {labels.shape} for "
+                    f"{len(points_xyz)} points; expected one bool per point"
+                )
+            self._labels[key] = labels.astype(bool)
+        return self._labels[key]
+
+
+def dataset_label(manifest: dict[str, Any]) -> str:
+    """A dataset's name in the tables: its scene (``eval``), and for a procedural scene its
+    split and terrain seeds (``random test 1000000-1000004``)."""
+    from scate_gym.collect.terrains import format_seeds
+
+    scene = manifest.get("scene", {})
+    name = scene.get("name") or manifest.get("config", {}).get("scene", "")
+    if "terrain_seeds" in scene:
+        return f"{name} {scene['split']} {format_seeds(scene['terrain_seeds'])}"
+    return str(name)
 
 
 def evaluate(
-    predictor: Predictor, data: TrainingData, *, ref_speed_mps: float = 3.0, progress: bool = False
+    predictor: Predictor,
+    data: TrainingData,
+    *,
+    truth: PointTruth | None = None,
+    threshold: float = 0.5,
+    ref_speed_mps: float = 3.0,
+    progress: bool = False,
 ) -> tuple[EvalResult, CloudPrediction]:
     """Classification and regression figures of ``predictor`` on ``data`` (module docstring).
 
+    ``truth`` adds the figures against the vehicle's own ground truth (:class:`TerrainTruth`);
+    ``threshold`` is the score at or above which a point counts as traversable.
     ``ref_speed_mps`` (heading 0, i.e. +x) is the state of the per-point force map of fig. 6(c).
+
+    Raises:
+        ValueError: ``threshold`` outside [0, 1]; the cloud lacks terrain or obstacle points.
     """
-    xyz, sem, score, force = [], [], [], []
+    if not 0.0 <= threshold <= 1.0:
+        raise ValueError(f"threshold must lie in [0, 1], got {threshold}")
+    xyz, sem, score, force, seeds = [], [], [], [], []
     nll, err, cover = [], [], []
     wheels = predictor.num_wheels
+    has_scene = "scene" in data.manifest
     bar = progress_bar(len(data.tiles), "eval tiles", "tile", enabled=progress)
     for i in range(len(data.tiles)):
         bar.update(1)
@@ -186,6 +409,9 @@ def evaluate(
         xyz.append(tile.points[core])
         sem.append(tile.semantic[core])
         score.append(s[core])
+        seeds.append(
+            np.full(int(core.sum()), data.dataset.tile_terrain_seed(i) if has_scene else -1)
+        )
         fc = feats[torch.from_numpy(core)]
         n = len(fc)
         f_sum = torch.zeros(n)
@@ -217,115 +443,81 @@ def evaluate(
             err.append(torch.abs(mu - t).numpy())
             cover.append((torch.abs(mu - t) <= sd).numpy())
     bar.close()
+    if not xyz:
+        raise ValueError(
+            f"no tile of {data.folder} has the {predictor.min_points} points the network needs "
+            "(or any core point); collect with more runs or a denser LiDAR"
+        )
     pred = CloudPrediction(
-        np.concatenate(xyz), np.concatenate(sem), np.concatenate(score), np.concatenate(force)
+        np.concatenate(xyz),
+        np.concatenate(sem),
+        np.concatenate(score),
+        np.concatenate(force),
+        terrain_seed=np.concatenate(seeds).astype(np.int64),
     )
-    positive = np.isin(pred.semantic, [int(c) for c in POSITIVE_CLASSES])
-    known = positive | np.isin(pred.semantic, [int(c) for c in NEGATIVE_CLASSES])
-    rates = classification_rates(pred.score, pred.semantic)
+    if truth is not None:
+        labels = np.zeros(len(pred.xyz), bool)
+        for seed in np.unique(pred.terrain_seed).tolist():
+            sel = pred.terrain_seed == seed
+            labels[sel] = truth(int(seed), pred.xyz[sel], pred.semantic[sel])
+        pred.truth = labels
     nll_a = np.concatenate(nll) if nll else np.zeros(0)
     result = EvalResult(
         method=predictor.method,
         vehicle=predictor.vehicle,
-        auroc=auroc(pred.score[known], positive[known]),
-        **rates,
+        **score_cloud(pred, threshold),
         reg_pairs=len(nll_a),
         reg_nll=float(nll_a.mean()) if len(nll_a) else float("nan"),
         reg_mae_rel=float(np.concatenate(err).mean()) if err else float("nan"),
         reg_coverage_1sigma=float(np.concatenate(cover).mean()) if cover else float("nan"),
         data=str(data.folder),
+        threshold=threshold,
+        scene=dataset_label(data.manifest),
+        split=str(data.manifest.get("scene", {}).get("split") or ""),
+        terrain_seeds=sorted(int(v) for v in np.unique(pred.terrain_seed)) if has_scene else [],
     )
+    if has_scene and len(result.terrain_seeds) > 1:
+        result.per_terrain = {
+            str(seed): _terrain_figures(pred, pred.terrain_seed == seed, threshold)
+            for seed in result.terrain_seeds
+        }
     return result, pred
 
 
-def row_labels(results: list[EvalResult]) -> list[str]:
-    """One row name per result: its method, or ``method (checkpoint)`` where more than one
-    result has the same vehicle and method (seeds or recipes of one method side by side), so
-    that no row of the Markdown tables stands for two checkpoints."""
-    count = Counter((r.vehicle, r.method) for r in results)
-    return [
-        f"{r.method} ({r.checkpoint})" if count[(r.vehicle, r.method)] > 1 else r.method
-        for r in results
-    ]
+def score_cloud(pred: CloudPrediction, threshold: float = 0.5) -> dict[str, Any]:
+    """The classification fields of :class:`EvalResult` for a whole cloud: ``auroc`` and
+    :func:`classification_rates` on the semantic answer, ``class_shares``, and with
+    ``pred.truth`` the :func:`truth_rates`.
+
+    Raises:
+        ValueError: no terrain or no obstacle point.
+    """
+    positive = np.isin(pred.semantic, [int(c) for c in POSITIVE_CLASSES])
+    known = positive | np.isin(pred.semantic, [int(c) for c in NEGATIVE_CLASSES])
+    out: dict[str, Any] = classification_rates(pred.score, pred.semantic, threshold)
+    out["auroc"] = auroc(pred.score[known], positive[known])
+    if pred.truth is not None:
+        out.update(truth_rates(pred.score, pred.truth, pred.semantic, threshold))
+    out["class_shares"] = class_shares(pred.score, pred.semantic, pred.truth, threshold)
+    return out
 
 
-def figure_names(results: list[EvalResult]) -> list[str]:
-    """One PNG file name per result: ``<vehicle>_<method>.png``, with ``_2``, ``_3``, ... on the
-    second and later results of the same vehicle and method (in the order given), so that no
-    figure overwrites another."""
-    seen: Counter[tuple[str, str]] = Counter()
-    names = []
-    for r in results:
-        seen[(r.vehicle, r.method)] += 1
-        n = seen[(r.vehicle, r.method)]
-        names.append(f"{r.vehicle}_{r.method}" + (f"_{n}" if n > 1 else "") + ".png")
-    return names
-
-
-def write_table(results: list[EvalResult], out_dir: str | Path, command: str = "") -> None:
-    """Table I as ``table_I.md`` and ``table_I.csv`` (one row per checkpoint, with per-class
-    TPRs and the regression figures; in the Markdown summary one row per method, or per
-    checkpoint where a vehicle has several of one method, see :func:`row_labels`)."""
-    out = Path(out_dir)
-    classes = [c.name for c in (*POSITIVE_CLASSES, *NEGATIVE_CLASSES)]
-    buf = io.StringIO()
-    writer = csv.writer(buf)
-    head = ["vehicle", "method", "auroc", "mean_tpr", "tpr_traversable", "tpr_non_traversable"]
-    head += ["mean_class_tpr"] + [f"tpr_{c}" for c in classes]
-    head += ["reg_pairs", "reg_nll", "reg_mae_rel", "reg_coverage_1sigma", "checkpoint"]
-    writer.writerow(head)
-    for r in results:
-        row = [r.vehicle, r.method, f"{r.auroc:.4f}", f"{r.mean_tpr:.4f}"]
-        row += [f"{r.tpr_traversable:.4f}", f"{r.tpr_non_traversable:.4f}"]
-        row += [f"{r.mean_class_tpr:.4f}"]
-        row += [f"{r.tpr[c]:.4f}" if c in r.tpr else "" for c in classes]
-        row += [r.reg_pairs, f"{r.reg_nll:.4f}", f"{r.reg_mae_rel:.4f}"]
-        row += [f"{r.reg_coverage_1sigma:.4f}", r.checkpoint]
-        writer.writerow(row)
-    atomic_write_bytes(out / "table_I.csv", buf.getvalue().encode())
-    vehicles = list(dict.fromkeys(r.vehicle for r in results))
-    labels = row_labels(results)
-    lines = ["# Table I: traversability classification on the eval scene", ""]
-    if command:
-        lines += ["Made by:", "", f"    {command}", ""]
-    lines += ["| method | " + " | ".join(f"{v} AUROC | {v} mean TPR" for v in vehicles) + " |"]
-    lines += ["| --- |" + " --- | --- |" * len(vehicles)]
-    by = {(r.vehicle, label): r for r, label in zip(results, labels, strict=True)}
-    for label in dict.fromkeys(labels):
-        cells = []
-        for v in vehicles:
-            r = by.get((v, label))
-            cells += [f"{r.auroc:.4f}", f"{r.mean_tpr:.4f}"] if r else ["", ""]
-        lines.append(f"| {label} | " + " | ".join(cells) + " |")
-    lines += [
-        "",
-        "Mean TPR is the paper's: the mean of the traversable rate (terrain points scored >= 0.5)",
-        "and the non-traversable rate (obstacle points scored < 0.5).",
-        "",
-        "Per-class TPR at 0.5 (terrain classes: traversable; obstacles: not), and their mean over",
-        "the classes:",
-        "",
-    ]
-    lines += [
-        "| vehicle | method | traversable | non-traversable | "
-        + " | ".join(classes)
-        + " | class mean |"
-    ]
-    lines += ["| --- | --- | --- | --- |" + " --- |" * len(classes) + " --- |"]
-    for r, label in zip(results, labels, strict=True):
-        cells = [f"{r.tpr_traversable:.3f}", f"{r.tpr_non_traversable:.3f}"]
-        cells += [f"{r.tpr[c]:.3f}" if c in r.tpr else "" for c in classes]
-        cells += [f"{r.mean_class_tpr:.3f}"]
-        lines.append(f"| {r.vehicle} | {label} | " + " | ".join(cells) + " |")
-    lines += ["", "Regression on the eval scene's positives (force / static wheel load):", ""]
-    lines += ["| vehicle | method | pairs | NLL | MAE (x static load) | 1-sigma coverage |"]
-    lines += ["| --- | --- | --- | --- | --- | --- |"]
-    for r, label in zip(results, labels, strict=True):
-        lines.append(
-            f"| {r.vehicle} | {label} | {r.reg_pairs} | {r.reg_nll:.3f} | "
-            f"{r.reg_mae_rel:.3f} | {r.reg_coverage_1sigma:.3f} |"
-        )
-    atomic_write_bytes(out / "table_I.md", ("\n".join(lines) + "\n").encode())
+def _terrain_figures(pred: CloudPrediction, sel: np.ndarray, threshold: float) -> dict[str, float]:
+    """``points``, ``auroc``, ``mean_tpr`` (NaN without both classes) and, with a truth,
+    ``auroc_gt`` and ``mean_tpr_gt`` of the points ``sel`` of the cloud."""
+    score, sem = pred.score[sel], pred.semantic[sel]
+    positive = np.isin(sem, [int(c) for c in POSITIVE_CLASSES])
+    negative = np.isin(sem, [int(c) for c in NEGATIVE_CLASSES])
+    known = positive | negative
+    figures = {"points": int(sel.sum()), "auroc": _auroc_or_nan(score[known], positive[known])}
+    if positive.any() and negative.any():
+        figures["mean_tpr"] = classification_rates(score, sem, threshold)["mean_tpr"]
+    else:
+        figures["mean_tpr"] = float("nan")
+    if pred.truth is not None:
+        rates = truth_rates(score, pred.truth[sel], sem, threshold)
+        figures.update(auroc_gt=rates["auroc_gt"], mean_tpr_gt=rates["mean_tpr_gt"])
+    return figures
 
 
 def plot_cloud(pred: CloudPrediction, path: str | Path, title: str, max_points: int = 200_000):

@@ -14,10 +14,8 @@ from scate_model.learn.evaluate import (
     POSITIVE_CLASSES,
     EvalResult,
     classification_rates,
-    figure_names,
-    row_labels,
-    write_table,
 )
+from scate_model.learn.table import figure_names, row_labels, write_table
 
 TERRAIN = [int(c) for c in POSITIVE_CLASSES]
 OBSTACLES = [int(c) for c in NEGATIVE_CLASSES]
