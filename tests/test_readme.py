@@ -151,3 +151,87 @@ def test_readme_pipeline_command_answers_help(program: str) -> None:
     flags = {w.split("=", 1)[0] for c in _readme_commands()[program] for w in shlex.split(c)}
     unknown = sorted(f for f in flags if f.startswith("--") and f not in done.stdout)
     assert not unknown, f"README.md shows {program} with flags its --help lacks: {unknown}"
+
+
+def _results_block(text: str) -> str:
+    from scate_gym.bench.report import README_BEGIN, README_END
+
+    assert text.count(README_BEGIN) == 1 and text.count(README_END) == 1, (
+        f"README.md must hold {README_BEGIN} and {README_END} once each"
+    )
+    start = text.index(README_BEGIN)
+    return text[start : text.index(README_END) + len(README_END)]
+
+
+def test_readme_results_block_is_what_scate_bench_readme_writes() -> None:
+    """The block between the results markers is what ``scate-bench readme DIR`` writes from
+    the committed ``benchmarks/results/paper/summary.json``, or, while that summary has no
+    paired comparisons, from the folder the block's first line names."""
+    import json
+
+    from scate_gym.bench.report import folder_readme_block, readme_source
+
+    text = README.read_text(encoding="utf-8")
+    block = _results_block(text)
+    source = readme_source(text)
+    assert source is not None, "the results block's first line must be <!-- source: DIR -->"
+    paper = ROOT / "benchmarks" / "results" / "paper"
+    if "paired" in json.loads((paper / "summary.json").read_text()):
+        assert source == "benchmarks/results/paper", (
+            "benchmarks/results/paper/summary.json has paired comparisons now; run: "
+            "scate-bench readme benchmarks/results/paper"
+        )
+    assert (ROOT / source / "summary.json").is_file(), f"{source}/summary.json does not exist"
+    expected = folder_readme_block(ROOT / source, source)
+    assert block == expected, (
+        f"README.md's results block is stale; run: scate-bench readme {source}"
+    )
+
+
+def test_scate_bench_readme_rewrites_only_the_block(tmp_path: Path) -> None:
+    import json
+
+    from scate_gym.cli.bench import main
+
+    results = tmp_path / "res"
+    results.mkdir()
+    summary = {
+        "suite": "t",
+        "episodes": 4,
+        "package_version": "0.0",
+        "vehicles": ["suv"],
+        "methods": ["scate", "oracle"],
+        "by_vehicle_method": {
+            "suv/oracle": {"episodes": 2, "counts": {"success": 2}, "provenance": "current"},
+            "suv/scate": {"episodes": 2, "counts": {"success": 0}, "provenance": "stale"},
+        },
+        "paired": {
+            "reference": "scate",
+            "alpha": 0.05,
+            "comparisons": [
+                {
+                    "vehicle": "suv",
+                    "scene": "all",
+                    "method": "oracle",
+                    "winner": "oracle",
+                    "p_value": 0.0123,
+                },
+            ],
+        },
+        "findings": [{"id": "f1", "verdict": "reproduced", "held": 2, "units": 3}],
+    }
+    (results / "summary.json").write_text(json.dumps(summary))
+    readme = tmp_path / "README.md"
+    readme.write_text("# T\n\nbefore\n<!-- results:begin -->\nold\n<!-- results:end -->\nafter\n")
+    assert main(["readme", str(results), "--readme", str(readme)]) == 0
+    text = readme.read_text()
+    assert text.startswith("# T\n\nbefore\n<!-- results:begin -->\n<!-- source: res -->\n")
+    assert text.endswith("<!-- results:end -->\nafter\n") and "old" not in text
+    assert "| scate | 0 / 2 (stale) |" in text
+    assert "| oracle | 2 / 2 (better, p = 0.012) |" in text
+    assert "- `f1`: reproduced (2 of 3)" in text
+    assert main(["readme", str(results), "--readme", str(readme)]) == 0  # unchanged
+    assert readme.read_text() == text
+    readme.write_text("# no markers\n")
+    assert main(["readme", str(results), "--readme", str(readme)]) == 2
+    assert main(["readme", str(tmp_path / "none"), "--readme", str(readme)]) == 2

@@ -8,6 +8,14 @@ rate, as failures.
 - ``summary.md``: per vehicle, methods as rows (all scenes pooled); then per scene, vehicle x
   method rows with the quantities the paper's findings are about (collisions, rollovers, wheel
   impacts, speed, share of the path over bumps).
+- ``summary.md`` then compares every method with a reference (default ``scate``; the suite's
+  ``[compare]`` table: ``reference``, ``alpha``) on the same episodes, per vehicle and per
+  scene, by the exact McNemar test (:mod:`scate_gym.bench.compare`), and checks the findings
+  of the suite's ``[[findings]]`` rules (default: the paper's,
+  :data:`scate_gym.bench.findings.DEFAULT_RULES`); ``summary.json`` has both (``paired``,
+  ``findings``).
+- :func:`update_readme` rewrites README.md's results block (between :data:`README_BEGIN` and
+  :data:`README_END`) from a folder's ``summary.json`` (``scate-bench readme DIR``).
 - ``paths_<scene>.png``: per fixed-layout scene, every method's and vehicle's paths over the
   terrain's semantic map (the paper's figure 5), one panel per vehicle.
 - ``rates.png``: success, rollover and collision rate per method and vehicle, with intervals.
@@ -25,18 +33,19 @@ from __future__ import annotations
 
 import io
 import json
-import math
-from collections import defaultdict
-from collections.abc import Iterable, Sequence
+import re
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from scate_gym.bench.compare import compare_markdown, paired_comparisons
 from scate_gym.bench.digests import DigestAudit, audit_digests
+from scate_gym.bench.findings import evaluate_findings, finding_lines
+from scate_gym.bench.stats import CellStats, cell_stats, wilson_interval
 from scate_gym.bench.store import (
     MANIFEST,
-    METRIC_FIELDS,
     ResultsStore,
     path_file,
     suite_from_manifest,
@@ -48,11 +57,18 @@ if TYPE_CHECKING:
     from collections.abc import Callable
 
 __all__ = [
+    "README_BEGIN",
+    "README_END",
     "CellStats",
     "MixedDigestsError",
     "audit_folder",
     "cell_stats",
+    "comparison_settings",
+    "folder_readme_block",
     "paper_findings",
+    "readme_block",
+    "readme_source",
+    "update_readme",
     "wilson_interval",
     "write_report",
 ]
@@ -60,83 +76,6 @@ __all__ = [
 
 class MixedDigestsError(ValueError):
     """Rows of one method were made with different checkpoints or policies."""
-
-
-OUTCOMES = ("success", "rollover", "collision", "stuck", "timeout", "out_of_bounds", "error")
-
-
-def wilson_interval(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
-    """95 % Wilson score interval of a rate ``k / n`` (``(0, 1)`` for ``n = 0``).
-
-    The interval always holds the rate itself and lies in ``[0, 1]`` (rounding would otherwise
-    put the upper bound of ``k = n`` a hair below 1).
-    """
-    if n <= 0:
-        return (0.0, 1.0)
-    p = k / n
-    denom = 1.0 + z * z / n
-    centre = (p + z * z / (2 * n)) / denom
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return (max(0.0, min(p, centre - half)), min(1.0, max(p, centre + half)))
-
-
-def _num(row: dict[str, str], key: str) -> float | None:
-    text = row.get(key, "")
-    if text in ("", None):
-        return None
-    try:
-        value = float(text)
-    except ValueError:
-        return None
-    return value if math.isfinite(value) else None
-
-
-class CellStats:
-    """Rates and means of a group of rows (one cell, or a pooled group)."""
-
-    def __init__(self, rows: Sequence[dict[str, str]]) -> None:
-        self.n = len(rows)
-        self.counts = {o: sum(r["outcome"] == o for r in rows) for o in OUTCOMES}
-        self.counts["other"] = self.n - sum(self.counts[o] for o in OUTCOMES)
-        self.means: dict[str, float | None] = {}
-        skip = ("outcome", "success", "steps", "time_s", "barn_score")  # barn: below
-        keys = [k for k in METRIC_FIELDS if k not in skip]
-        for key in keys:
-            values = [v for r in rows if (v := _num(r, key)) is not None]
-            self.means[key] = float(np.mean(values)) if values else None
-        speeds = [
-            p / t
-            for r in rows
-            if (p := _num(r, "path_length_m")) is not None and (t := _num(r, "time_s"))
-        ]
-        self.means["mean_speed_mps"] = float(np.mean(speeds)) if speeds else None
-        barn = [_num(r, "barn_score") or 0.0 for r in rows]  # error rows score 0
-        self.means["barn_score"] = float(np.mean(barn)) if barn else None
-
-    def rate(self, outcome: str) -> float:
-        return self.counts[outcome] / self.n if self.n else 0.0
-
-    def interval(self, outcome: str) -> tuple[float, float]:
-        return wilson_interval(self.counts[outcome], self.n)
-
-    def as_dict(self) -> dict[str, Any]:
-        return {
-            "episodes": self.n,
-            "counts": dict(self.counts),
-            "rates": {o: self.rate(o) for o in ("success", "rollover", "collision")},
-            "ci95": {o: list(self.interval(o)) for o in ("success", "rollover", "collision")},
-            "means": dict(self.means),
-        }
-
-
-def cell_stats(
-    rows: Iterable[dict[str, str]], by: Sequence[str]
-) -> dict[tuple[str, ...], CellStats]:
-    """Group ``rows`` by the columns ``by`` (e.g. ``("vehicle", "method")``)."""
-    groups: dict[tuple[str, ...], list[dict[str, str]]] = defaultdict(list)
-    for r in rows:
-        groups[tuple(r[k] for k in by)].append(r)
-    return {k: CellStats(v) for k, v in groups.items()}
 
 
 def _fmt(value: float | None, digits: int = 2) -> str:
@@ -247,16 +186,30 @@ def summary_markdown(
                     f"{_fmt(s.means['path_ratio'])} |"
                 )
         lines.append("")
-    findings = paper_findings(rows)
+    reference, alpha = comparison_settings(suite)
+    comparisons = paired_comparisons(
+        rows, reference=reference, methods=methods, vehicles=vehicles, alpha=alpha
+    )
+    lacking = [
+        v
+        for v in vehicles
+        if any(r["vehicle"] == v for r in rows)
+        and not any(r["vehicle"] == v and r["method"] == reference for r in rows)
+    ]
+    lines += compare_markdown(
+        comparisons, reference=reference, alpha=alpha, vehicles_without_reference=lacking
+    )
+    findings = evaluate_findings(rows, suite.get("findings"))
     if findings:
         lines += [
-            "## The paper's findings, measured",
+            "## Findings, measured",
             "",
-            "Each is the paper's claim (Sec. IV-C), the numbers from the rows above and a fixed "
-            "rule; impacts are mean peak vertical wheel force / static load, counts are over "
-            "the episodes of a cell.",
+            "Each is a claim (the default ones: the paper's, Sec. IV-C, and Table I's order), "
+            "the numbers from the rows above and the fixed rule of the suite's `[[findings]]` "
+            "(`scate_gym.bench.findings`); impacts are mean peak vertical wheel force / static "
+            "load, counts are over the episodes of a cell.",
             "",
-            *findings,
+            *finding_lines(findings),
             "",
         ]
     lines += _provenance_lines(audit, vehicles, methods)
@@ -269,6 +222,30 @@ def summary_markdown(
             lines.append(f"- … and {len(errors) - 20} more (see `results.csv`)")
         lines.append("")
     return "\n".join(lines)
+
+
+def comparison_settings(suite: dict[str, Any]) -> tuple[str, float]:
+    """``(reference, alpha)`` of the paired comparisons: the suite's ``[compare]`` table
+    (``reference``, ``alpha``), default ``("scate", 0.05)``.
+
+    Raises:
+        ValueError: an unknown key, a reference that is no string, alpha outside (0, 1).
+    """
+    table = suite.get("compare") or {}
+    if not isinstance(table, dict):
+        raise ValueError("the suite's compare must be a table: [compare] reference, alpha")
+    unknown = sorted(set(table) - {"reference", "alpha"})
+    if unknown:
+        raise ValueError(
+            f"[compare] has unknown key(s) {unknown}; valid keys are ['alpha', 'reference']"
+        )
+    reference = table.get("reference", "scate")
+    alpha = table.get("alpha", 0.05)
+    if not isinstance(reference, str) or not reference:
+        raise ValueError(f"[compare] reference must be a method name, got {reference!r}")
+    if isinstance(alpha, bool) or not isinstance(alpha, int | float) or not 0.0 < alpha < 1.0:
+        raise ValueError(f"[compare] alpha must be a number in (0, 1), got {alpha!r}")
+    return reference, float(alpha)
 
 
 def _provenance_lines(audit: DigestAudit, vehicles: list[str], methods: list[str]) -> list[str]:
@@ -312,108 +289,18 @@ def _provenance_lines(audit: DigestAudit, vehicles: list[str], methods: list[str
     return lines
 
 
-def _cell(rows: list[dict[str, str]], vehicle: str, scene: str, method: str) -> CellStats | None:
-    got = [
-        r for r in rows if r["vehicle"] == vehicle and r["scene"] == scene and r["method"] == method
-    ]
-    return CellStats(got) if got else None
-
-
-def _counts(s: CellStats | None, outcome: str) -> str:
-    return "–" if s is None else f"{s.counts[outcome]}/{s.n}"
-
-
-def paper_findings(rows: list[dict[str, str]]) -> list[str]:
-    """Markdown lines checking the paper's qualitative findings (Sec. IV-C) against ``rows``.
-
-    Each finding is stated, measured and marked *reproduced* or *not reproduced* by a fixed
-    rule given in the text; a finding whose cells are missing is skipped. Impacts are the mean
-    over episodes of the peak vertical wheel force / static load (``peak_wheel_force_rel``).
-    """
-    out: list[str] = []
-    car = "compact_car"
-    scenes = ("scenario_1", "scenario_2", "scenario_3", "scenario_4")
-
-    # 1. no classification: collisions with bushes and shrubs (every start, and scenario 2)
-    pairs = [
-        (sc, _cell(rows, car, sc, "no_classification"), _cell(rows, car, sc, "scate"))
-        for sc in scenes
-    ]
-    pairs = [(sc, a, b) for sc, a, b in pairs if a is not None and b is not None]
-    if pairs:
-        nc = sum(a.counts["collision"] for _, a, _ in pairs)
-        sc_ = sum(b.counts["collision"] for _, _, b in pairs)
-        n_a = sum(a.n for _, a, _ in pairs)
-        n_b = sum(b.n for _, _, b in pairs)
-        ok = nc > sc_
-        detail = ", ".join(
-            f"{sc}: {_counts(a, 'collision')} vs {_counts(b, 'collision')}" for sc, a, b in pairs
-        )
-        out.append(
-            f"1. *Without classification the compact car collides with the bushes or shrubs "
-            f"(at the start and in scenario 2) where ScaTE does not.* Collisions "
-            f"`no_classification` vs `scate`: {nc}/{n_a} vs {sc_}/{n_b} ({detail}). Rule: more "
-            f"collisions without classification. **{'Reproduced' if ok else 'Not reproduced'}.**"
-        )
-    # 2. no regression: rollover or much larger impacts on scenarios 1 and 3
-    parts, verdicts = [], []
-    for sc in ("scenario_1", "scenario_3"):
-        a, b = _cell(rows, car, sc, "no_regression"), _cell(rows, car, sc, "scate")
-        if a is None or b is None:
-            continue
-        pa, pb = a.means["peak_wheel_force_rel"], b.means["peak_wheel_force_rel"]
-        bigger = pa is not None and pb is not None and pa > 1.1 * pb
-        verdicts.append(a.counts["rollover"] > b.counts["rollover"] or bigger)
-        parts.append(
-            f"{sc}: rollovers {_counts(a, 'rollover')} vs {_counts(b, 'rollover')}, peak wheel "
-            f"force {_fmt(pa)} vs {_fmt(pb)}"
-        )
-    if parts:
-        ok = all(verdicts)
-        out.append(
-            "2. *Without regression the compact car rolls over or takes much larger impacts on "
-            f"scenarios 1 and 3.* `no_regression` vs `scate`: {'; '.join(parts)}. Rule: more "
-            "rollovers or a mean peak force over 1.1 x ScaTE's, on both scenarios. "
-            f"**{'Reproduced' if ok else 'Not reproduced'}.**"
-        )
-    # 3. wheel impact: lower impacts than scate on scenario 4, at a lower speed
-    parts, verdicts = [], []
-    for v in dict.fromkeys(r["vehicle"] for r in rows):
-        a, b = _cell(rows, v, "scenario_4", "wheel_impact"), _cell(rows, v, "scenario_4", "scate")
-        if a is None or b is None:
-            continue
-        pa, pb = a.means["peak_wheel_force_rel"], b.means["peak_wheel_force_rel"]
-        va, vb = a.means["mean_speed_mps"], b.means["mean_speed_mps"]
-        if None in (pa, pb, va, vb):
-            continue
-        verdicts.append(pa < pb and va < vb)
-        parts.append(
-            f"{v}: peak force {_fmt(pa)} vs {_fmt(pb)}, speed {_fmt(va)} vs {_fmt(vb)} m/s"
-        )
-    if parts:
-        n_ok = sum(verdicts)
-        out.append(
-            "3. *`wheel_impact` takes lower wheel impacts than `scate` on scenario 4, at a lower "
-            f"speed.* `wheel_impact` vs `scate`: {'; '.join(parts)}. Rule: both lower. "
-            f"**Reproduced for {n_ok} of {len(verdicts)} vehicles.**"
-        )
-    # 4. the vehicles take different paths on scenario 1 (the 6x6 over the bumps)
-    fractions = {}
-    for v in dict.fromkeys(r["vehicle"] for r in rows):
-        s = _cell(rows, v, "scenario_1", "scate")
-        if s is not None and s.means["bump_fraction"] is not None:
-            fractions[v] = (s.means["bump_fraction"], s.means["path_ratio"])
-    if len(fractions) >= 2:
-        text = ", ".join(f"{v} {f:.3f} (path ratio {_fmt(r)})" for v, (f, r) in fractions.items())
-        big, small = fractions.get("offroad_6x6"), fractions.get(car)
-        ok = big is not None and small is not None and big[0] > small[0] + 0.02
-        out.append(
-            "4. *The vehicles take different paths on scenario 1: the 6x6 crosses the tough bumps "
-            "the compact car goes around.* Share of the `scate` path over BUMP cells: "
-            f"{text}. Rule: the 6x6's share exceeds the compact car's by more than 0.02. "
-            f"**{'Reproduced' if ok else 'Not reproduced'}.**"
-        )
-    return out
+def paper_findings(
+    rows: list[dict[str, str]],
+    rules: Sequence[dict[str, Any]] | None = None,
+    *,
+    table: str | Path | None = None,
+) -> list[str]:
+    """Markdown lines checking findings against ``rows``: the suite's ``rules`` (default the
+    paper's, :data:`scate_gym.bench.findings.DEFAULT_RULES`), each stated, measured and
+    marked *reproduced* or *not reproduced* by its rule (:mod:`scate_gym.bench.findings`);
+    a finding whose cells are missing is left out. ``table``: the Table I JSON of
+    ``table_order`` rules (default: each rule's ``table`` path)."""
+    return finding_lines(evaluate_findings(rows, rules, table=table))
 
 
 def _save(fig: Any, path: Path, dpi: int = 110) -> None:
@@ -649,6 +536,8 @@ def write_report(
     atomic_write_bytes(out / "summary.md", (text + "\n").encode())
     written.append(out / "summary.md")
 
+    reference, alpha = comparison_settings(suite_dict)
+
     def with_mark(stats: CellStats, vehicle: str, method: str) -> dict[str, Any]:
         return {**stats.as_dict(), "provenance": audit.mark(vehicle, method) or "current"}
 
@@ -657,6 +546,8 @@ def write_report(
         "digest": manifest["digest"],
         "package_version": manifest.get("package_version"),
         "episodes": len(rows),
+        "vehicles": list(suite_dict["vehicles"]),
+        "methods": list(suite_dict["methods"]),
         "by_vehicle_method": {
             f"{v}/{m}": with_mark(s, v, m)
             for (v, m), s in cell_stats(rows, ("vehicle", "method")).items()
@@ -665,6 +556,21 @@ def write_report(
             "/".join(k): with_mark(s, k[1], k[2])
             for k, s in cell_stats(rows, ("scene", "vehicle", "method")).items()
         },
+        "paired": {
+            "reference": reference,
+            "alpha": alpha,
+            "comparisons": [
+                c.as_dict()
+                for c in paired_comparisons(
+                    rows,
+                    reference=reference,
+                    methods=list(suite_dict["methods"]),
+                    vehicles=list(suite_dict["vehicles"]),
+                    alpha=alpha,
+                )
+            ],
+        },
+        "findings": [f.as_dict() for f in evaluate_findings(rows, suite_dict.get("findings"))],
         "digests": {f"{v}/{m}": g.as_dict() for (v, m), g in audit.methods.items()},
         "stale_rows": sorted(k for k, status in audit.row_status.items() if status == "stale"),
     }
@@ -695,3 +601,162 @@ def write_report(
         if p:
             written.append(p)
     return written
+
+
+README_BEGIN = "<!-- results:begin -->"
+README_END = "<!-- results:end -->"
+_SOURCE = re.compile(r"^<!-- source: (\S+) -->$")
+
+
+def readme_block(summary: dict[str, Any], source: str) -> str:
+    """The README's results block (markers included) from a results folder's ``summary.json``
+    (``summary``) at ``source`` (the folder, relative to the README, POSIX separators).
+
+    Its first line names ``source``; then the success counts per method (rows) and vehicle
+    (columns) over every scene of the suite, each marked better or worse than the paired
+    comparisons' reference where the exact McNemar test says so (``summary["paired"]``,
+    absent in summaries written before it: counts only), and the findings' verdicts.
+
+    Raises:
+        ValueError: ``summary`` is not a scate-bench ``summary.json`` (no
+            ``by_vehicle_method``).
+    """
+    cells = summary.get("by_vehicle_method")
+    if not isinstance(cells, dict):
+        raise ValueError(
+            f"{source}/summary.json has no by_vehicle_method; not a scate-bench summary"
+        )
+    keys = [k.split("/", 1) for k in cells]
+    seen_v = list(dict.fromkeys(v for v, _ in keys))
+    seen_m = list(dict.fromkeys(m for _, m in keys))
+    # the suite's order where the summary records it, else the order of the cells
+    vehicles = [v for v in summary.get("vehicles", []) if v in seen_v] or seen_v
+    methods = [m for m in summary.get("methods", []) if m in seen_m] or seen_m
+    paired = summary.get("paired") or {}
+    reference = paired.get("reference")
+    verdicts = {
+        (c["vehicle"], c["method"]): c
+        for c in paired.get("comparisons", [])
+        if c.get("scene") == "all"
+    }
+    if reference in methods:
+        methods = [reference] + [m for m in methods if m != reference]
+    lines = [
+        README_BEGIN,
+        f"<!-- source: {source} -->",
+        f"Suite `{summary.get('suite')}` ({summary.get('episodes')} episodes, scate-gym "
+        f"{summary.get('package_version')}),",
+        f"from [{source}/]({source}/README.md): episodes that reach the goal, all scenes pooled.",
+        "",
+        "| method | " + " | ".join(vehicles) + " |",
+        "| " + " | ".join(["---"] * (len(vehicles) + 1)) + " |",
+    ]
+    for m in methods:
+        row = []
+        for v in vehicles:
+            cell = cells.get(f"{v}/{m}")
+            if cell is None:
+                row.append("–")
+                continue
+            text = f"{cell['counts']['success']} / {cell['episodes']}"
+            c = verdicts.get((v, m))
+            if c is not None and c.get("winner"):
+                word = "better" if c["winner"] == m else "worse"
+                text += f" ({word}, p = {c['p_value']:.2g})"
+            if cell.get("provenance", "current") != "current":
+                text += f" ({cell['provenance']})"
+            row.append(text)
+        lines.append(f"| {m} | " + " | ".join(row) + " |")
+    lines.append("")
+    if reference:
+        lines += [
+            f"*better* / *worse*: than `{reference}` on the same episodes, exact McNemar test at",
+            f"p < {paired.get('alpha', 0.05):g} (`summary.md` has the counts per scene).",
+        ]
+    else:
+        lines += [
+            "No paired comparisons in this summary: `scate-bench report` writes them, then",
+            "rerun `scate-bench readme`.",
+        ]
+    findings = summary.get("findings") or []
+    if findings:
+        lines += ["", "Findings (rules in `scate_gym.bench.findings`):", ""]
+        for f in findings:
+            count = f" ({f['held']} of {f['units']})" if f.get("units", 0) > 1 else ""
+            lines.append(f"- `{f['id']}`: {f['verdict']}{count}")
+    lines.append(README_END)
+    return "\n".join(lines)
+
+
+def folder_readme_block(results_dir: str | Path, source: str) -> str:
+    """:func:`readme_block` of ``results_dir/summary.json``; the vehicles' and methods' order
+    from ``results_dir/suite.json`` where the summary lacks it.
+
+    Raises:
+        ValueError: no ``summary.json`` in ``results_dir``, or a corrupt one.
+    """
+    results_dir = Path(results_dir)
+    path = results_dir / "summary.json"
+    if not path.is_file():
+        raise ValueError(f"{path} does not exist; run `scate-bench report {results_dir}` first")
+    try:
+        summary = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"corrupt {path}: {exc}") from exc
+    manifest = results_dir / MANIFEST
+    if ("methods" not in summary or "vehicles" not in summary) and manifest.is_file():
+        try:
+            suite = json.loads(manifest.read_text()).get("suite", {})
+        except json.JSONDecodeError:
+            suite = {}
+        summary = {
+            "vehicles": list(suite.get("vehicles", [])),
+            "methods": list(suite.get("methods", [])),
+            **summary,
+        }
+    return readme_block(summary, source)
+
+
+def readme_source(readme_text: str) -> str | None:
+    """The results folder the README's results block names on its first line (None: no
+    block)."""
+    begin = readme_text.find(README_BEGIN)
+    if begin < 0:
+        return None
+    first = readme_text[begin + len(README_BEGIN) :].lstrip("\n").split("\n", 1)[0]
+    m = _SOURCE.match(first.strip())
+    return m.group(1) if m else None
+
+
+def update_readme(results_dir: str | Path, readme: str | Path = "README.md") -> bool:
+    """Rewrite the block between :data:`README_BEGIN` and :data:`README_END` of ``readme``
+    from ``results_dir/summary.json``; True when the file changed.
+
+    Raises:
+        ValueError: no ``summary.json`` in ``results_dir``, a corrupt one, or ``readme`` lacks
+            the two markers (in this order, once each).
+    """
+    results_dir, readme = Path(results_dir), Path(readme)
+    if not readme.is_file():
+        raise ValueError(f"{readme} does not exist")
+    text = readme.read_text(encoding="utf-8")
+    if (
+        text.count(README_BEGIN) != 1
+        or text.count(README_END) != 1
+        or text.index(README_BEGIN) > text.index(README_END)
+    ):
+        raise ValueError(
+            f"{readme} must hold the markers {README_BEGIN} and {README_END} once each, in "
+            "this order, around the results block"
+        )
+    try:
+        source = results_dir.resolve().relative_to(readme.resolve().parent).as_posix()
+    except ValueError:
+        source = results_dir.resolve().as_posix()
+    head, rest = text.split(README_BEGIN, 1)
+    tail = rest.split(README_END, 1)[1]
+    new = head + folder_readme_block(results_dir, source) + tail
+    if new == text:
+        return False
+    atomic_write_bytes(readme, new.encode("utf-8"))
+    return True

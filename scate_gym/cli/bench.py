@@ -7,6 +7,8 @@ Example::
     scate-bench --suite paper --out results/paper --methods scate,oracle --seeds 3
     scate-bench --suite tiny.toml --out /tmp/tiny --executor ray [--address HOST:PORT]
     scate-bench report results/paper
+    scate-bench readme benchmarks/results/paper [--readme README.md]
+    scate-bench solvable random_hard --vehicle compact_car --split test -n 20
     scate-bench adopt old/paper --suite paper --out results/paper
 
 Rerunning the same command resumes: the episodes already in ``DIR/results.csv`` are skipped.
@@ -16,7 +18,11 @@ and its wall time, and records both in ``DIR/suite.json``. ``adopt SRC`` copies 
 of a revised suite the rows of an older folder whose episodes the suite still runs the same way.
 A run (or ``adopt``) holds the lock of ``--out`` while it writes (:mod:`scate_gym.lock`): a
 second one into the same folder exits 2 at once, naming the holder's pid and command;
-``report`` reads without it. A worker that dies (a native crash, the OOM killer) costs one
+``report`` reads without it. ``readme DIR`` rewrites the results block of README.md (between
+``<!-- results:begin -->`` and ``<!-- results:end -->``) from ``DIR/summary.json``.
+``solvable SCENE`` prints the first N seeds of a procedural scene's split on which the vehicle
+has a route from start to goal (:mod:`scate_gym.solvable`; cached, so a second call is fast).
+A worker that dies (a native crash, the OOM killer) costs one
 episode: it reruns once in a fresh worker, then becomes an ``error`` row naming the signal,
 and the suite goes on (``--retry-errors`` reruns it later); ``docs/robustness.md``.
 
@@ -151,8 +157,67 @@ def _adopt_main(argv: list[str]) -> int:
     return 0
 
 
+def _readme_main(argv: list[str]) -> int:
+    from scate_gym.bench.report import update_readme
+
+    ap = argparse.ArgumentParser(
+        prog="scate-bench readme",
+        description="rewrite README.md's results block from a results folder's summary.json",
+    )
+    ap.add_argument("out", help="a scate-bench results folder (with summary.json)")
+    ap.add_argument("--readme", default="README.md", help="the README to rewrite (README.md)")
+    args = ap.parse_args(argv)
+    try:
+        changed = update_readme(args.out, args.readme)
+    except ValueError as exc:
+        print(f"scate-bench readme: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"{'rewrote' if changed else 'unchanged:'} the results block of {args.readme}")
+    return 0
+
+
+def _solvable_main(argv: list[str]) -> int:
+    from scate_gym.solvable import solvable_seeds
+    from scate_gym.vehicle import load_vehicle
+
+    ap = argparse.ArgumentParser(
+        prog="scate-bench solvable",
+        description="the first N seeds of a procedural scene's split with a route to the goal",
+    )
+    ap.add_argument("scene", help="procedural scene name or TOML (random, random_hard, ...)")
+    ap.add_argument(
+        "--vehicle",
+        required=True,
+        help="vehicle name or TOML path; comma-separated: seeds with a route for every one",
+    )
+    ap.add_argument("--split", choices=("train", "test"), default="test")
+    ap.add_argument("-n", type=int, default=10, help="how many seeds (default 10)")
+    ap.add_argument("--cache", help="cache folder (default: scate_gym.solvable.cache_dir())")
+    args = ap.parse_args(argv)
+    try:
+        seeds = solvable_seeds(
+            args.scene,
+            [load_vehicle(v) for v in _list(args.vehicle) or []],
+            args.split,
+            args.n,
+            cache=args.cache,
+            on_seed=lambda seed, ok: print(
+                f"seed {seed}: {'route' if ok else 'no route'}", file=sys.stderr
+            ),
+        )
+    except (ValueError, TypeError) as exc:
+        print(f"scate-bench solvable: error: {exc}", file=sys.stderr)
+        return 2
+    print(" ".join(map(str, seeds)))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["readme"]:
+        return _readme_main(argv[1:])
+    if argv[:1] == ["solvable"]:
+        return _solvable_main(argv[1:])
     if argv[:1] == ["report"]:
         return _report_main(argv[1:])
     if argv[:1] == ["adopt"]:

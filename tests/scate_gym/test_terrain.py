@@ -27,6 +27,8 @@ from scate_gym.terrain import (
 SHIPPED = [
     "eval",
     "random",
+    "random_easy",
+    "random_hard",
     "scenario_1",
     "scenario_2",
     "scenario_3",

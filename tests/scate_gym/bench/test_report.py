@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from scate_gym.bench.report import CellStats, paper_findings, summary_markdown, wilson_interval
@@ -68,12 +70,14 @@ def test_paper_findings_follow_their_rules() -> None:
                 path_ratio=1.0,
             ),
         ]
-    text = "\n".join(paper_findings(rows))
-    assert "1. *Without classification" in text and "3/3 vs 0/3" in text
-    assert text.split("\n")[0].endswith("**Reproduced.**")
-    assert "2. *Without regression" in text and "**Not reproduced.**" in text
-    assert "4. *The vehicles" in text and text.rstrip().endswith("**Reproduced.**")
-    assert "3. *`wheel_impact`" not in text  # no scenario_4 cells: skipped
+    lines = paper_findings(rows, table=Path("/nonexistent/results.json"))
+    text = "\n".join(lines)
+    assert lines[0].startswith("1. *Without classification")
+    assert "collision 3 vs 0" in lines[0] and lines[0].endswith("**Reproduced.**")
+    assert lines[1].startswith("2. *Without regression") and "**Not reproduced.**" in lines[1]
+    assert lines[2].startswith("3. *The vehicles") and lines[2].endswith("**Reproduced.**")
+    assert "`wheel_impact`" not in text  # no scenario_4 cells: left out
+    assert lines[3].startswith("4. *Table I's order") and "Skipped: no Table I JSON" in lines[3]
     suite = {
         "name": "t",
         "vehicles": [car, "offroad_6x6"],
@@ -83,4 +87,7 @@ def test_paper_findings_follow_their_rules() -> None:
         "seeds": [0, 1, 2],
     }
     md = summary_markdown(rows, suite)
-    assert "## compact_car" in md and "## The paper's findings, measured" in md
+    assert "## compact_car" in md and "## Findings, measured" in md
+    assert "## Paired comparisons against `scate`" in md
+    # scenario_2: no_classification collides on the 3 episodes scate solves: p = 0.25
+    assert "| no_classification | scenario_2 | 3 | 0 | 0 | 3 | 0 | 0 / 0 | 0.25 |" in md
