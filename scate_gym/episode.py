@@ -118,7 +118,9 @@ def run_episode_log(
         options: ``env.reset`` options (``{"terrain_seed": k}`` for a ``random`` scene).
 
     An agent with a ``terrain`` attribute (``scate_model.nav.agents.OracleAgent``) is given the
-    episode's true terrain (``env.unwrapped.terrain``) after every reset.
+    episode's true terrain (``env.unwrapped.terrain``) after every reset; an agent with a
+    ``recovery`` mapping (the SMPPI agents' recovery counts) has it copied into the log at the
+    end (:meth:`EpisodeLog.note_agent`).
     """
     if max_steps is not None and max_steps < 1:
         raise ValueError(f"max_steps must be >= 1, got {max_steps}")
@@ -154,4 +156,5 @@ def run_episode_log(
     finally:
         if recorder is not None:
             recorder.close()
+    log.note_agent(agent)
     return log

@@ -5,6 +5,13 @@
 :func:`scate_gym.episode.load_agent`), so this module, like the rest of ``scate_gym``, never
 imports torch. A method of your own goes into a suite's ``[agents.<name>]`` table
 (``docs/bring_your_own_method.md``); it needs no entry here.
+
+Every SMPPI method names its cost profile (:data:`COST_PROFILES`, the ``profile`` keyword of
+``scate_model.nav.agents``): ScaTE, its three ablations and the other learned classifiers run
+the ``paper`` profile, so each ablation removes exactly one of the paper's terms; the
+ScaTE-Gym navigator ``scate_nav`` and the ``oracle`` and ``geometric`` planners it is compared
+with run the ``default`` profile. A suite's ``[agents.<name>]`` table may choose another
+(``profile = "default"``).
 """
 
 from __future__ import annotations
@@ -13,7 +20,16 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["METHODS", "MethodSpec", "checkpoint_methods", "get_method"]
+__all__ = ["COST_PROFILES", "METHODS", "MethodSpec", "checkpoint_methods", "get_method"]
+
+COST_PROFILES: dict[str, str] = {
+    "paper": "the paper's terms: classification constraint, Stabilizing, straight-line goal, "
+    "speed limit",
+    "default": "the paper's terms plus unseen-cell horizon, body and stranding checks, "
+    "cost-to-go goal",
+}
+"""The cost profiles of ``scate_model.nav.costs.PROFILES`` by name, with what they hold (listed
+here so that the torch-free tools can check a name)."""
 
 
 @dataclass(frozen=True)
@@ -34,6 +50,13 @@ class MethodSpec:
     smppi: bool = False
     """Whether it plans with Smooth MPPI on a cost map (takes ``smppi=`` settings)."""
 
+    @property
+    def profile(self) -> str | None:
+        """The cost profile it runs (:data:`COST_PROFILES`), or ``None`` (not an SMPPI method,
+        or the agent's own default)."""
+        value = self.kwargs.get("profile")
+        return None if value is None else str(value)
+
     def as_dict(self) -> dict[str, Any]:
         """The suite manifest's record of the method (agent, kwargs, description)."""
         return {"agent": self.agent, "kwargs": dict(self.kwargs), "description": self.description}
@@ -43,13 +66,21 @@ _SMPPI = "scate_model.nav.agents:SMPPIAgent"
 _RL = "scate_model.rl.agent:RLAgent"
 
 
-def _learned(policy: str, model: str, description: str) -> MethodSpec:
-    kwargs = {"policy": policy} if model == "scate" else {"policy": policy, "model": model}
+def _learned(policy: str, model: str, description: str, profile: str = "paper") -> MethodSpec:
+    kwargs: dict[str, Any] = {"policy": policy, "profile": profile}
+    if model != "scate":
+        kwargs["model"] = model
     return MethodSpec(_SMPPI, kwargs, description, checkpoint=model, smppi=True)
 
 
 METHODS: dict[str, MethodSpec] = {
     "scate": _learned("scate", "scate", "SMPPI on the learned ScaTE map, a1 = a2 = 0.5"),
+    "scate_nav": _learned(
+        "scate",
+        "scate",
+        "the ScaTE-Gym navigator: ScaTE's map, the default profile",
+        profile="default",
+    ),
     "no_classification": _learned(
         "no_classification", "scate", "ScaTE without the Uncertainty term (a1 = 0)"
     ),
@@ -68,13 +99,13 @@ METHODS: dict[str, MethodSpec] = {
     ),
     "oracle": MethodSpec(
         "scate_model.nav.agents:OracleAgent",
-        {},
-        "same map and SMPPI from the true classes/heights",
+        {"profile": "default"},
+        "same map and SMPPI from this vehicle's ground truth and the true heights",
         smppi=True,
     ),
     "geometric": MethodSpec(
         "scate_model.nav.agents:GeometricAgent",
-        {},
+        {"profile": "default"},
         "slope/step/roughness of the LiDAR height map",
         smppi=True,
     ),

@@ -16,7 +16,19 @@ from scate_gym.semantics import SemanticClass
 if TYPE_CHECKING:
     from scate_gym.terrain import Terrain
 
-__all__ = ["EpisodeLog", "EpisodeMetrics", "bump_fraction", "summarize"]
+__all__ = ["RECOVERY_FIELDS", "EpisodeLog", "EpisodeMetrics", "bump_fraction", "summarize"]
+
+RECOVERY_FIELDS: dict[str, str] = {
+    "stalls": "recovery_stalls",
+    "blocked": "recovery_blocked",
+    "backoffs": "recovery_backoffs",
+    "backoff_steps": "recovery_backoff_steps",
+    "widened": "recovery_widened",
+    "relaxed": "recovery_relaxed",
+    "restored": "recovery_restored",
+}
+"""An agent's ``recovery`` counts (``scate_model.nav.recovery.RECOVERY_COUNTS``) by the
+:class:`EpisodeMetrics` field that carries each."""
 
 
 @dataclass
@@ -36,6 +48,9 @@ class EpisodeLog:
     chassis_strike: list[bool] = field(default_factory=list)
     rewards: list[float] = field(default_factory=list)
     outcome: str = "running"
+    recovery: dict[str, int] = field(default_factory=dict)
+    """The agent's recovery counts at the episode's end (:meth:`note_agent`), by
+    :data:`RECOVERY_FIELDS` key; empty for an agent without recovery."""
 
     @classmethod
     def start(cls, env: Any, info: dict[str, Any]) -> EpisodeLog:
@@ -52,6 +67,31 @@ class EpisodeLog:
         )
         log.positions_m.append(np.asarray(info["position_m"], dtype=np.float64))
         return log
+
+    def note_agent(self, agent: Any) -> None:
+        """Keep ``agent.recovery`` (a mapping of counts, if the agent has one) for
+        :func:`summarize`; call once the episode is over.
+
+        Raises:
+            ValueError: a count that is not a non-negative integer, or an unknown key (the
+                message lists the valid ones).
+        """
+        counts = getattr(agent, "recovery", None)
+        if counts is None:
+            self.recovery = {}
+            return
+        unknown = sorted(set(counts) - set(RECOVERY_FIELDS))
+        if unknown:
+            raise ValueError(
+                f"agent.recovery has unknown key(s) {unknown}; valid keys are "
+                f"{list(RECOVERY_FIELDS)}"
+            )
+        out = {}
+        for key, value in counts.items():
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+                raise ValueError(f"agent.recovery[{key!r}] must be a count >= 0, got {value!r}")
+            out[key] = int(value)
+        self.recovery = out
 
     def record(self, reward: float, info: dict[str, Any]) -> None:
         """Append one step's ``info`` (from ``env.step``)."""
@@ -95,6 +135,20 @@ class EpisodeMetrics:
     barn_score: float
     """BARN-style score ``success * OT / clip(AT, 2 OT, 8 OT)`` with ``OT`` = straight-line
     distance / top speed and ``AT`` the time taken."""
+    recovery_stalls: int = 0
+    """Recovery triggers: no progress towards the goal for the agent's stall window."""
+    recovery_blocked: int = 0
+    """Recovery triggers: no route to the goal in the agent's map."""
+    recovery_backoffs: int = 0
+    """Back-off manoeuvres begun (reverse a few metres and re-observe)."""
+    recovery_backoff_steps: int = 0
+    """Control steps spent reversing in back-offs."""
+    recovery_widened: int = 0
+    """Times the planner's search was widened (more samples, more noise)."""
+    recovery_relaxed: int = 0
+    """Times the map's traversability threshold was lowered one level."""
+    recovery_restored: int = 0
+    """Times the threshold went back to the agent's own after progress."""
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -137,6 +191,7 @@ def summarize(log: EpisodeLog) -> EpisodeMetrics:
         chassis_strikes=int(sum(log.chassis_strike)),
         total_reward=float(sum(log.rewards)),
         barn_score=barn,
+        **{RECOVERY_FIELDS[k]: v for k, v in log.recovery.items()},
     )
 
 

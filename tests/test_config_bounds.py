@@ -22,6 +22,7 @@ from scate_gym.observations import BevConfig
 from scate_gym.world import WorldConfig
 from scate_model.nav.costmap import CostMapConfig
 from scate_model.nav.costs import POLICIES, NavCostConfig, Policy
+from scate_model.nav.recovery import RecoveryConfig
 from scate_model.nav.smppi import SMPPIConfig
 
 SUITE = {
@@ -42,6 +43,7 @@ BASES: dict[type, Any] = {
     NavCostConfig: NavCostConfig(),
     CostMapConfig: CostMapConfig(),
     SMPPIConfig: SMPPIConfig(),
+    RecoveryConfig: RecoveryConfig(),
     Suite: parse_suite(SUITE),
 }
 

@@ -34,6 +34,8 @@ __all__ = [
     "MANIFEST",
     "METRIC_FIELDS",
     "PATHS_DIR",
+    "PRE_RECOVERY_RESULT_FIELDS",
+    "RECOVERY_METRIC_FIELDS",
     "RESULTS_CSV",
     "RESULT_FIELDS",
     "BenchError",
@@ -67,16 +69,43 @@ METRIC_FIELDS = (
     "barn_score",
     "bump_fraction",
 )
+RECOVERY_METRIC_FIELDS = (
+    "recovery_stalls",
+    "recovery_blocked",
+    "recovery_backoffs",
+    "recovery_backoff_steps",
+    "recovery_widened",
+    "recovery_relaxed",
+    "recovery_restored",
+)
+"""How often an SMPPI agent's recovery behaviours fired in the episode
+(:data:`scate_gym.metrics.RECOVERY_FIELDS`); 0 for agents without them."""
 DIGEST_FIELDS = ("checkpoint_sha256", "policy_sha256")
 """Hex sha256 of the checkpoint (``.pt``) and of the RL policy file (``policy.zip``) the
 episode's agent read; empty for an agent that reads none (or did not build)."""
-RESULT_FIELDS: tuple[str, ...] = (*JOB_FIELDS, *METRIC_FIELDS, *DIGEST_FIELDS, "error", "wall_s")
+RESULT_FIELDS: tuple[str, ...] = (
+    *JOB_FIELDS,
+    *METRIC_FIELDS,
+    *DIGEST_FIELDS,
+    "error",
+    "wall_s",
+    *RECOVERY_METRIC_FIELDS,
+)
 """Columns of ``results.csv``: the job, :class:`scate_gym.metrics.EpisodeMetrics`, the
 fraction of the path over BUMP cells (:func:`scate_gym.metrics.bump_fraction`), the digests of
-the files the agent read (:data:`DIGEST_FIELDS`), the error message of an ``error`` row, and the
-episode's wall time [s]."""
+the files the agent read (:data:`DIGEST_FIELDS`), the error message of an ``error`` row, the
+episode's wall time [s] and the recovery counts (:data:`RECOVERY_METRIC_FIELDS`)."""
 LEGACY_RESULT_FIELDS: tuple[str, ...] = (*JOB_FIELDS, *METRIC_FIELDS, "error", "wall_s")
 """Columns of a ``results.csv`` without digests (still read; its rows' digests are unknown)."""
+PRE_RECOVERY_RESULT_FIELDS: tuple[str, ...] = (
+    *JOB_FIELDS,
+    *METRIC_FIELDS,
+    *DIGEST_FIELDS,
+    "error",
+    "wall_s",
+)
+"""Columns of a ``results.csv`` without the recovery counts (still read; its rows' counts are
+empty, i.e. unknown)."""
 
 
 class BenchError(ValueError):
@@ -116,6 +145,9 @@ class ResultsStore:
         if self.out.exists() and not self.out.is_dir():
             raise BenchError(f"--out {self.out} is a file, not a folder")
         self.legacy = False
+        self.older_columns = False
+        """``results.csv`` lacks the recovery columns; they are added (empty for the old rows)
+        when the next row is appended."""
         self.manifest = self._manifest()
         self.rows: dict[str, dict[str, str]] = self._load_rows()
 
@@ -158,6 +190,8 @@ class ResultsStore:
             columns = tuple(reader.fieldnames)
             if columns == LEGACY_RESULT_FIELDS:
                 self.legacy = True
+            elif columns == PRE_RECOVERY_RESULT_FIELDS:
+                self.older_columns = True
             elif columns != RESULT_FIELDS:
                 raise BenchError(
                     f"{self.csv_path} has the columns {reader.fieldnames}, this scate-bench "
@@ -184,7 +218,7 @@ class ResultsStore:
 
     def _rewrite(self) -> None:
         atomic_write_bytes(self.csv_path, _csv_text(self.rows.values()))
-        self.legacy = False
+        self.legacy = self.older_columns = False
 
     def drop(self, keys: Iterable[str]) -> None:
         """Remove rows (``error`` rows to be retried), rewriting ``results.csv`` atomically."""
@@ -198,7 +232,7 @@ class ResultsStore:
     def append(self, row: dict[str, str]) -> None:
         """Append one row (the :data:`RESULT_FIELDS`) and flush it to disk."""
         self.out.mkdir(parents=True, exist_ok=True)
-        if self.legacy:  # the header gains the digest columns first (old rows: empty)
+        if self.legacy or self.older_columns:  # the header gains the new columns (old rows: empty)
             self._rewrite()
         new = not self.csv_path.exists() or self.csv_path.stat().st_size == 0
         with open(self.csv_path, "a", newline="") as fh:

@@ -23,6 +23,9 @@ A suite file (``benchmarks/suites/<name>.toml``)::
     agent = "my_pkg.agents:MyAgent"  # new kwargs for a built-in one
     kwargs = { horizon = 40 }
 
+    [agents.scate]                   # another cost profile for a built-in SMPPI method
+    profile = "default"              # (scate_gym.methods.COST_PROFILES; = kwargs.profile)
+
 Each cell (vehicle, scene, method) runs once per episode seed; the seed is the env's
 ``reset(seed=)`` (start pose jitter, sensor noise) and the agent's ``seed`` keyword (its
 sampling); a random terrain runs the first ``random_seeds`` of them (all by default), so with
@@ -47,7 +50,7 @@ from typing import Any, ClassVar
 
 from scate_gym.config import Bound, at_least, check_bounds, load_toml
 from scate_gym.env import EnvConfig
-from scate_gym.methods import METHODS, MethodSpec
+from scate_gym.methods import COST_PROFILES, METHODS, MethodSpec
 from scate_gym.terrain_spec import load_scene
 from scate_gym.vehicle import load_vehicle
 
@@ -308,11 +311,11 @@ def _methods(raw: dict[str, Any], where: str) -> dict[str, MethodSpec]:
             continue
         if not isinstance(table, dict):
             raise ValueError(f"{where}: [agents.{name}] must be a table")
-        unknown = sorted(set(table) - {"agent", "kwargs", "description"})
+        unknown = sorted(set(table) - {"agent", "kwargs", "description", "profile"})
         if unknown:
             raise ValueError(
                 f"{where}: [agents.{name}] has unknown key(s) {unknown}; valid keys are "
-                "['agent', 'description', 'kwargs']"
+                "['agent', 'description', 'kwargs', 'profile']"
             )
         base = METHODS.get(name)
         agent = table.get("agent", base.agent if base else None)
@@ -323,6 +326,23 @@ def _methods(raw: dict[str, Any], where: str) -> dict[str, MethodSpec]:
             raise ValueError(f"{where}: [agents.{name}].kwargs must be a table")
         same = base is not None and agent == base.agent
         merged = {**(base.kwargs if same else {}), **kwargs}
+        if "profile" in table:
+            if "profile" in kwargs:
+                raise ValueError(
+                    f"{where}: [agents.{name}] sets the profile twice (profile and "
+                    "kwargs.profile); keep one"
+                )
+            if same and base is not None and not base.smppi:
+                raise ValueError(
+                    f"{where}: [agents.{name}].profile: method {name!r} does not plan on a cost "
+                    "map, it takes no cost profile"
+                )
+            merged["profile"] = table["profile"]
+        if "profile" in merged and merged["profile"] not in COST_PROFILES:
+            raise ValueError(
+                f"{where}: [agents.{name}] profile {merged['profile']!r} is not a cost profile; "
+                f"valid profiles are {sorted(COST_PROFILES)}"
+            )
         description = str(table.get("description", base.description if same else ""))
         if same:
             out[name] = dataclasses.replace(base, kwargs=merged, description=description)

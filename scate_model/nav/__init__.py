@@ -4,5 +4,5 @@
 :class:`~scate_model.learn.predictor.TraversabilityPredictor`) -> ``costtogo`` (distance to
 the goal over the map) -> ``costs`` (the paper's cost terms and the profiles) -> ``dynamics``
 (vehicle model for rollouts) -> ``smppi`` (the controller) -> ``agents`` (what the benchmark
-drives) ; ``plots`` draws a drive.
+drives, with ``recovery`` when they stand still); ``plots`` draws a drive.
 """

@@ -10,13 +10,21 @@ string (``"scate_model.nav.agents:OracleAgent"``). They read from ``info``: ``po
 - :class:`SMPPIAgent`: the ScaTE navigator; a learned :class:`TraversabilityPredictor` (from a
   checkpoint, or given) fills the map, the cost is :class:`~scate_model.nav.costs.NavigationCost`
   with the chosen policy and the head-based Stabilizing term.
-- :class:`OracleAgent`: the same map and controller from the simulator's ground truth: cells
-  whose points belong to TREE, BUSH, PILLAR or ROCK are non-traversable, heights are the true
-  terrain's (given ``terrain``) or the noise-free LiDAR points'; Stabilizing from terrain
-  geometry (:class:`~scate_model.nav.costs.TerrainStability`).
+- :class:`OracleAgent`: the same map and controller from the simulator's ground truth: given the
+  episode's ``terrain``, each LiDAR point scores 1 where this vehicle can drive on it and 0
+  where not (:func:`scate_gym.ground_truth.point_labels`: obstacle classes, and terrain too
+  steep, too high a step or stranding for its spec), heights are the true terrain's; without a
+  terrain, points of TREE, BUSH, PILLAR or ROCK score 0 and heights are the noise-free LiDAR
+  points'. Stabilizing from terrain geometry
+  (:class:`~scate_model.nav.costs.TerrainStability`).
 - :class:`GeometricAgent`: no learning: a cell is non-traversable where the LiDAR height map is
   too steep, has too big a step or is too rough for the vehicle; Stabilizing from terrain
   geometry.
+
+Every agent takes a cost ``profile`` (:data:`~scate_model.nav.costs.PROFILES`: ``paper`` or
+``default``, the default) and recovers when it stands still (:mod:`scate_model.nav.recovery`:
+relax the map threshold, back off, widen the search; ``recovery=`` settings, on by default);
+``agent.recovery`` counts what it did in the episode.
 
 Perception runs every ``perception_every`` control steps (default 2: 5 Hz at the env's 10 Hz
 control), control every step. All randomness comes from one ``torch.Generator`` seeded by
@@ -35,6 +43,7 @@ import torch
 import torch.nn.functional as F
 
 from scate_gym.config import from_dict
+from scate_gym.ground_truth import GroundTruth, ground_truth, point_labels
 from scate_gym.semantics import OBSTACLE_CLASSES
 from scate_gym.terrain import Terrain
 from scate_gym.vehicle import VehicleSpec, load_vehicle
@@ -47,11 +56,16 @@ from scate_model.nav.costs import (
     Stability,
     TerrainStability,
     get_policy,
+    get_profile,
 )
 from scate_model.nav.dynamics import VehicleDynamics, state_from_info
+from scate_model.nav.recovery import Recovery, RecoveryConfig
 from scate_model.nav.smppi import SMPPI, SMPPIConfig
 
 __all__ = ["DEFAULT_CONTACT_SHARE", "GeometricAgent", "OracleAgent", "SMPPIAgent", "load_predictor"]
+
+_REAR_SKIP_M = 0.5
+"""A back-off's path is checked from this far behind the vehicle [m]."""
 
 _SAFE_ACTION = np.array([-1.0, 0.0], dtype=np.float32)
 """Brake, steer straight: what an agent returns if planning produced a non-finite action."""
@@ -144,12 +158,16 @@ class _MapAgent:
         smppi: SMPPIConfig | dict | None = None,
         costmap: CostMapConfig | dict | None = None,
         cost: NavCostConfig | dict | None = None,
+        profile: str = "default",
+        recovery: RecoveryConfig | dict | None = None,
         perception_every: int = 2,
         feature_dim: int = 0,
         dt_s: float = 0.1,
     ) -> None:
         self.spec = load_vehicle(vehicle) if isinstance(vehicle, str) else vehicle
         get_policy(policy)
+        self.profile = get_profile(profile).name
+        """The cost profile (:data:`~scate_model.nav.costs.PROFILES`)."""
         if perception_every < 1:
             raise ValueError(f"perception_every must be >= 1, got {perception_every}")
         self.policy = policy
@@ -159,13 +177,12 @@ class _MapAgent:
         if isinstance(smppi, dict):
             smppi = from_dict(SMPPIConfig, {"dt_s": dt_s, **smppi}, where="smppi")
         self.smppi_config = smppi or SMPPIConfig(dt_s=dt_s)
-        if isinstance(cost, dict):
-            cost = from_dict(NavCostConfig, cost, where="cost")
-        self.cost_config = cost or NavCostConfig()
         self.costmap = CostMap(costmap, feature_dim=feature_dim)
         self.cost = NavigationCost(
-            self.dynamics, self.costmap, self._stability(), policy, self.cost_config
+            self.dynamics, self.costmap, None, policy, cost, profile=self.profile
         )
+        self.cost_config = self.cost.config
+        self.cost.stability = self._stability()
         self.generator = torch.Generator().manual_seed(self.seed)
         self.controller = SMPPI(
             self.dynamics,
@@ -180,6 +197,29 @@ class _MapAgent:
         self._steps = 0
         self._debug: dict[str, Any] | None = None
         self._point_scores: np.ndarray | None = None
+        if isinstance(recovery, dict):
+            recovery = from_dict(RecoveryConfig, recovery, where="recovery")
+        self.recovery_config = recovery or RecoveryConfig()
+        levels = self._relax_levels() if get_policy(policy).alpha1 > 0 else []
+        self._recovery = Recovery(
+            self.recovery_config,
+            dt_s,
+            levels=levels,
+            set_threshold=self._set_threshold,
+            base_threshold=self.costmap.config.traversable_threshold,
+            set_search=self.controller.set_search,
+        )
+
+    @property
+    def recovery(self) -> dict[str, int]:
+        """How often each recovery behaviour happened this episode
+        (:data:`~scate_model.nav.recovery.RECOVERY_COUNTS`)."""
+        return dict(self._recovery.counts)
+
+    @property
+    def traversable_threshold(self) -> float:
+        """The map threshold in force (lower than the agent's own while relaxed)."""
+        return self.costmap.config.traversable_threshold
 
     @classmethod
     def for_vehicle(cls, vehicle: VehicleSpec | str, **kwargs: Any) -> Any:
@@ -193,11 +233,42 @@ class _MapAgent:
     def _perceive(self, obs: dict[str, np.ndarray], info: dict[str, Any], xy: np.ndarray) -> None:
         raise NotImplementedError
 
+    def _relax_levels(self) -> list[float]:
+        """The relaxed map thresholds, loosest last (none by default)."""
+        return []
+
+    def _set_threshold(self, threshold: float) -> None:
+        self.costmap.set_threshold(threshold)
+        self.cost.plan_goal()
+
+    def _rear_clear(self, state: torch.Tensor, distance_m: float) -> bool:
+        """Whether reversing straight ``distance_m`` from ``state`` keeps the wheels (and the
+        body footprint, with ``check_body``) off non-traversable cells of the map, from
+        :data:`_REAR_SKIP_M` behind the vehicle on (where it stands may be an inflated obstacle
+        cell it must leave); always ``True`` for a policy without the classification term."""
+        if get_policy(self.policy).alpha1 <= 0:
+            return True
+        start = min(_REAR_SKIP_M, float(distance_m))
+        n = max(2, math.ceil((distance_m - start) / (0.5 * self.costmap.cell_size_m)) + 1)
+        back = torch.linspace(start, float(distance_m), n, dtype=state.dtype)
+        states = state.reshape(1, 1, -1).repeat(1, n, 1)
+        yaw = state[2]
+        states[0, :, 0] = state[0] - back * torch.cos(yaw)
+        states[0, :, 1] = state[1] - back * torch.sin(yaw)
+        wheels, body, _ = self.cost.lookups(states)
+        parts = self.cost.uncertainty_parts(wheels, body)
+        hits = parts["wheels_blocked"].sum()
+        if "body_blocked" in parts:
+            hits = hits + parts["body_blocked"].sum()
+        return not bool(hits > 0)
+
     # loop -------------------------------------------------------------------
     def reset(self) -> None:
-        """Forget the map and the plan; reseed the generator with ``seed``."""
+        """Forget the map, the plan and the recovery state; reseed the generator with
+        ``seed``."""
         self.generator.manual_seed(self.seed)
         self.costmap.reset()
+        self._recovery.reset()
         self.controller.reset()
         self._steps = 0
         self._debug = None
@@ -227,6 +298,18 @@ class _MapAgent:
             self._perceive(obs, info, xy)
             self.cost.plan_goal()
         self._steps += 1
+        reverse = self._recovery.update(
+            xy,
+            float(np.hypot(gx, gy)),
+            self.cost.no_path(state[:2]),
+            lambda d: self._rear_clear(state, d),
+            float(state[3]),
+        )
+        if reverse and self.controller.states is not None:
+            action = np.array([self.recovery_config.backoff_throttle, 0.0], dtype=np.float32)
+            self.controller.hold(torch.as_tensor(action))  # the next plan starts from it
+            self._record_debug()
+            return action
         action = self.controller.command(state).numpy().astype(np.float32)
         if not np.isfinite(action).all():
             action = _SAFE_ACTION.copy()
@@ -368,6 +451,16 @@ class SMPPIAgent(_MapAgent):
             checkpoint = require_checkpoint(spec.name, model)
         return cls(spec, checkpoint, policy, **kwargs)
 
+    def _relax_levels(self) -> list[float]:
+        """The scores that :attr:`RecoveryConfig.relax_shares` of the vehicle's training
+        contacts reach, where the map is calibrated on them (``contact_share``); else none."""
+        share = self.contact_share
+        quantile = getattr(self.predictor, "positive_score_quantile", None)
+        if share is None or quantile is None:
+            return []
+        shares = [s for s in self.recovery_config.relax_shares if s > share]
+        return [min(max(float(quantile(1.0 - s)), 1e-6), 1.0) for s in shares]
+
     def _stability(self) -> Stability | None:
         cfg = self.cost_config
         mode = get_policy(self.policy).stabilizing
@@ -401,9 +494,14 @@ class OracleAgent(_MapAgent):
     Args:
         vehicle: vehicle spec or shipped name.
         policy: a policy name (Stabilizing is geometric whatever the policy).
-        terrain: the episode's :class:`Terrain`; when given, map heights are its true heights,
-            else the LiDAR points' heights.
-        **kwargs: as :class:`SMPPIAgent` (seed, smppi, costmap, cost, perception_every).
+        terrain: the episode's :class:`Terrain` (the episode runner sets it after each reset);
+            when given, map heights are its true heights and, with ``vehicle_truth``, point
+            scores this vehicle's ground truth; else the LiDAR points' heights and the
+            obstacle classes.
+        vehicle_truth: score points by :func:`scate_gym.ground_truth.point_labels` (computed
+            once per terrain) where the terrain is known; ``False``: obstacle or not.
+        **kwargs: as :class:`SMPPIAgent` (seed, smppi, costmap, cost, profile, recovery,
+            perception_every).
     """
 
     def __init__(
@@ -412,6 +510,7 @@ class OracleAgent(_MapAgent):
         policy: str = "scate",
         *,
         terrain: Terrain | None = None,
+        vehicle_truth: bool = True,
         **kwargs: Any,
     ) -> None:
         costmap = kwargs.pop("costmap", None)
@@ -419,10 +518,34 @@ class OracleAgent(_MapAgent):
             costmap = {"score_reduce": "min", **costmap}
         costmap = costmap or CostMapConfig(score_reduce="min")
         super().__init__(vehicle, policy, costmap=costmap, **kwargs)
+        self.vehicle_truth = bool(vehicle_truth)
+        self._truth: GroundTruth | None = None
+        self._truth_of: Terrain | None = None
         self.terrain = terrain
         self._obstacle_lut = np.zeros(256, dtype=bool)
         for c in OBSTACLE_CLASSES:
             self._obstacle_lut[c % 256] = True
+
+    def truth(self) -> GroundTruth | None:
+        """The vehicle's ground truth of :attr:`terrain` (computed on first use per terrain),
+        or ``None`` without a terrain or ``vehicle_truth``."""
+        if self.terrain is None or not self.vehicle_truth:
+            return None
+        if self._truth is None or self._truth_of is not self.terrain:
+            self._truth = ground_truth(self.terrain, self.spec)
+            self._truth_of = self.terrain
+        return self._truth
+
+    def point_scores(self, points: np.ndarray, semantic: np.ndarray) -> np.ndarray:
+        """(N,) float32 score of world points (N, 3) [m] with their classes (N,): 1 where the
+        vehicle can drive on them, else 0 (module docstring)."""
+        truth = self.truth()
+        if truth is not None:
+            assert self.terrain is not None
+            ok = point_labels(self.terrain, self.spec, points, semantic, truth=truth)
+        else:
+            ok = ~(self._obstacle_lut[semantic % 256] & (semantic >= 0))
+        return ok.astype(np.float32)
 
     def _perceive(self, obs: dict[str, np.ndarray], info: dict[str, Any], xy: np.ndarray) -> None:
         if "lidar_semantic" not in info:
@@ -430,8 +553,7 @@ class OracleAgent(_MapAgent):
         keep = self._valid_points(obs, info)
         pts = np.asarray(info["lidar_points_world"], dtype=np.float32)[keep]
         sem = np.asarray(info["lidar_semantic"]).astype(np.int64)[keep]
-        obstacle = self._obstacle_lut[sem % 256] & (sem >= 0)
-        scores = torch.as_tensor((~obstacle).astype(np.float32))
+        scores = torch.as_tensor(self.point_scores(pts, sem))
         self.costmap.insert(pts, None, scores)
         if self.terrain is not None:
             cx, cy = self.costmap.cell_centres()
@@ -485,6 +607,12 @@ class GeometricAgent(_MapAgent):
             value = getattr(self, key)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{key} must be > 0, got {value!r}")
+
+    def _relax_levels(self) -> list[float]:
+        """Thresholds at which a cell is non-traversable only where a measure exceeds its
+        limit times one of :attr:`RecoveryConfig.relax_limit_factors`."""
+        base = self.costmap.config.traversable_threshold
+        return [1.0 - f * (1.0 - base) for f in self.recovery_config.relax_limit_factors]
 
     def geometric_score(self, costmap: CostMap) -> torch.Tensor:
         """``(n, n)`` score from the height layers of ``costmap`` (1 where unseen)."""

@@ -38,7 +38,7 @@ features (a defined, non-traversable cell), and are counted in ``num_nonfinite``
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, ClassVar, Literal, NamedTuple
 
 import numpy as np
@@ -356,6 +356,18 @@ class CostMap:
             "score_weight": self.score_weight.view(n2),
             "features": self.features.view(n2, self.feature_dim),
         }
+
+    def set_threshold(self, threshold: float) -> None:
+        """Use ``threshold`` as ``traversable_threshold`` from now on (the query layers are
+        rebuilt; a recovering navigator relaxes it, see :mod:`scate_model.nav.recovery`).
+
+        Raises:
+            ValueError: ``threshold`` outside (0, 1].
+        """
+        if float(threshold) == self.config.traversable_threshold:
+            return
+        self.config = replace(self.config, traversable_threshold=float(threshold))
+        self.refresh()
 
     # ------------------------------------------------------------------ query layers
     def refresh(self) -> None:

@@ -3,19 +3,29 @@ every wheel's contact position:
 
     c_t = a1 * Uncertainty_t + a2 * Stabilizing_t + goal terms_t,   a1 = a2 = 0.5
 
-**Uncertainty** (the classification head, a hard cost): per wheel and step,
-``hard_penalty`` where the wheel's cell is known and non-traversable (query score <
-``traversable_threshold``, the cost map's inflation included) and ``unknown_penalty`` where the
-cell is unseen or outside the map, on the steps reached within ``unknown_horizon_s`` (2 s of
-the 3 s horizon: cells farther ahead are scanned again before the vehicle gets there, and the
-unseen ones a rollout meets late are mostly shadows behind terrain the LiDAR sees). Beyond
-the paper, ``check_body`` also charges ``hard_penalty`` for each point of the chassis
-footprint (corners, axle centres) on a known non-traversable cell: an obstacle between the
-wheels hits the chassis box; and ``check_clearance`` for each chassis point over terrain that
-would strand the vehicle (:class:`ClearanceCheck`: higher than the plane through the wheels'
-map heights by more than the ground clearance plus the suspension's extension travel; the
-LiDAR heights and the vehicle's spec, no learning). A wheel whose predicted force is not
-finite is charged ``hard_penalty`` too (a defined cost, never NaN).
+A **cost profile** (:data:`PROFILES`) chooses which terms the cost has:
+
+- ``paper``: the paper's terms only. Uncertainty is the classification constraint,
+  ``hard_penalty`` per wheel and step on a known cell whose query score is below the map's
+  ``traversable_threshold`` (the agents calibrate it on the vehicle's own contacts,
+  ``contact_share``); Stabilizing (below); the goal terms on the straight-line distance; the
+  speed limit. Unseen cells cost nothing and read as flat ground at the static load.
+- ``default`` (the ScaTE-Gym navigator): the paper's terms plus four additions of this
+  project, each a :class:`NavCostConfig` switch: ``unknown_penalty`` on unseen or out-of-map
+  cells within ``unknown_horizon_s`` (2 s of the 3 s horizon: cells farther ahead are scanned
+  again before the vehicle gets there, and the unseen ones a rollout meets late are mostly
+  shadows behind terrain the LiDAR sees); ``check_body``, ``hard_penalty`` for each point of the
+  chassis footprint (corners, axle centres) on a known non-traversable cell (an obstacle
+  between the wheels hits the chassis box); ``check_clearance``, ``hard_penalty`` for each
+  chassis point over terrain that would strand the vehicle (:class:`ClearanceCheck`: higher
+  than the plane through the wheels' map heights by more than the ground clearance plus the
+  suspension's extension travel; the LiDAR heights and the vehicle's spec, no learning); and
+  ``goal_mode = "cost_to_go"``, the goal distance measured along the shortest path over the
+  map round impassable cells (:mod:`scate_model.nav.costtogo`) instead of the straight line.
+
+A profile only sets :class:`NavCostConfig` fields (:func:`profile_config`); fields given
+explicitly override it. In both, a wheel whose predicted force is not finite is charged
+``hard_penalty`` (a defined cost, never NaN).
 
 **Stabilizing** (the regression head), one of:
 
@@ -35,18 +45,33 @@ finite is charged ``hard_penalty`` too (a defined cost, never NaN).
   of the plane fitted through the wheels' terrain heights, their rates and the plane-fit
   residual (suspension twist).
 
+**Balance of Stabilizing and the goal** (one rule for every vehicle and policy): both force
+measures are counted in static loads, one static load of force on one wheel for one step
+costing ``stabilizing_weight`` (1), the price of one metre of goal distance for one step.
+So ``accel_ref`` defaults to :func:`static_load_accel_radps2` (the rms angular acceleration of
+one static load at one wheel) and ``impact_weight`` to 1. The rule was chosen on flat open
+ground, where the head predicts a spread of the peak force of about half a static load per
+wheel (compact car at 5 m/s): a straight 3 s drive then costs about 0.4 per step in
+Stabilizing (after ``a2``), well below its goal gain, while the unseen cells under a standing
+vehicle read as the static load with no spread (zero Stabilizing). A much larger weight makes
+every rollout onto seen ground dearer than standing still, and a policy without Uncertainty
+(which alone charges unseen cells) never leaves its start.
+
 The head is evaluated **once per cost call** for all ``K x T x W`` wheel contacts, each with its
 rollout's own speed and heading, over the map's cached cell features (rows wheel-major:
 ``(W, K, T)`` flattened, so a predictor with one head per wheel sees contiguous blocks).
 
 **Goal terms**: ``goal_weight`` per metre of distance to the goal beyond ``goal_radius_m``, per
-step (the shortest path over the map round impassable cells by default, ``goal_mode``);
-``terminal_weight`` per metre at the last step; ``speed_weight * max(0, v - max_speed)^2``
-and ``reverse_weight * max(0, -v)`` per step.
+step (``goal_mode``: straight line or cost-to-go); ``terminal_weight`` per metre at the last
+step; the speed limit ``speed_weight * max(0, v - max_speed)^2`` and ``reverse_weight *
+max(0, -v)`` per step (the controller's speed bounds, in every profile).
 
-Policies (:data:`POLICIES`): ``scate`` (a1 = a2 = 0.5, roll/pitch), ``no_classification``
-(a1 = 0: neither non-traversable, unknown nor stranding cells cost anything),
-``no_regression`` (a2 = 0) and ``wheel_impact``.
+Policies (:data:`POLICIES`), each removing exactly one of the paper's terms from ``scate``:
+``scate`` (a1 = a2 = 0.5, roll/pitch), ``no_classification`` (a1 = 0: no Uncertainty, nor,
+in the ``default`` profile, the additions that read the classification: unknown, body and
+stranding cells cost nothing, and the cost-to-go sees no impassable cell), ``no_regression``
+(a2 = 0: no Stabilizing) and ``wheel_impact`` (Stabilizing = the wheel-impact sum instead of
+roll/pitch).
 """
 
 from __future__ import annotations
@@ -76,19 +101,30 @@ from scate_model.nav.dynamics import VehicleDynamics
 
 __all__ = [
     "POLICIES",
+    "PROFILES",
     "ClearanceCheck",
+    "CostProfile",
     "ForceStability",
     "NavCostConfig",
     "NavigationCost",
     "Policy",
     "TerrainStability",
     "clearance_points_m",
+    "get_policy",
+    "get_profile",
+    "profile_config",
+    "static_load_accel_radps2",
 ]
 
 
 _GOAL_MOVED_M = 0.05
 """A goal that moved less than this is the same goal (it is re-derived from the pose and the
 ego-frame observation every step) [m]."""
+
+
+_NO_PATH_RADIUS_M = 1.0
+""":meth:`NavigationCost.no_path` looks for a route from the cells this close to the vehicle
+[m]."""
 
 
 @dataclass(frozen=True)
@@ -119,6 +155,83 @@ POLICIES: dict[str, Policy] = {
     "wheel_impact": Policy(0.5, 0.5, "wheel_impact"),
 }
 """Navigation policies by name (paper Sec. IV-B/C)."""
+
+
+@dataclass(frozen=True)
+class CostProfile:
+    """A named set of cost terms: the :class:`NavCostConfig` fields it sets."""
+
+    name: str
+    description: str
+    settings: dict[str, object]
+    """:class:`NavCostConfig` field values of the profile (others keep their defaults)."""
+
+    @property
+    def terms(self) -> tuple[str, ...]:
+        """The terms the profile's cost has (before a policy's ``alpha`` removes any):
+        ``classification``, ``stabilizing``, ``goal``, ``speed`` and, where on,
+        ``unknown``, ``body``, ``clearance``, ``cost_to_go``."""
+        cfg = from_dict(NavCostConfig, dict(self.settings), where=f"profile {self.name!r}")
+        out = ["classification", "stabilizing", "goal", "speed"]
+        if cfg.unknown_penalty > 0:
+            out.append("unknown")
+        if cfg.check_body:
+            out.append("body")
+        if cfg.check_clearance:
+            out.append("clearance")
+        if cfg.goal_mode == "cost_to_go":
+            out.append("cost_to_go")
+        return tuple(out)
+
+
+PROFILES: dict[str, CostProfile] = {
+    "paper": CostProfile(
+        "paper",
+        "the paper's terms: classification constraint, Stabilizing, straight-line goal, speed "
+        "limit",
+        {
+            "unknown_penalty": 0.0,
+            "check_body": False,
+            "check_clearance": False,
+            "goal_mode": "euclidean",
+        },
+    ),
+    "default": CostProfile(
+        "default",
+        "the paper's terms plus unseen-cell horizon, body and stranding checks, cost-to-go goal",
+        {},
+    ),
+}
+"""Cost profiles by name (module docstring); :data:`scate_gym.methods.COST_PROFILES` lists the
+same names for the torch-free tools."""
+
+
+def get_profile(name: str) -> CostProfile:
+    """The :class:`CostProfile` called ``name``.
+
+    Raises:
+        ValueError: unknown name (lists the valid ones).
+    """
+    if not isinstance(name, str) or name not in PROFILES:
+        raise ValueError(f"unknown cost profile {name!r}; valid profiles are {sorted(PROFILES)}")
+    return PROFILES[name]
+
+
+def profile_config(
+    profile: str = "default", config: NavCostConfig | dict | None = None
+) -> NavCostConfig:
+    """The :class:`NavCostConfig` of ``profile`` with the fields of a ``config`` mapping on
+    top; a :class:`NavCostConfig` instance is returned as is (it already says every term).
+
+    Raises:
+        ValueError: unknown profile, or an unknown or out-of-bounds field in ``config``.
+    """
+    prof = get_profile(profile)
+    if isinstance(config, NavCostConfig):
+        return config
+    if config is not None and not isinstance(config, dict):
+        raise TypeError(f"cost config must be a NavCostConfig or a dict, got {type(config)}")
+    return from_dict(NavCostConfig, {**prof.settings, **(config or {})}, where="cost")
 
 
 def get_policy(name: str) -> Policy:
@@ -156,10 +269,12 @@ class NavCostConfig:
     clearance_margin_m: float = 0.0
     """Added to the stranding height in ``check_clearance`` [m] (negative: stricter)."""
     stabilizing_weight: float = 1.0
-    """Multiplies the Stabilizing term (after ``alpha2``)."""
-    accel_ref_radps2: float = 1.0
-    """Angular acceleration that costs 1 in ``roll_pitch`` [rad/s^2]."""
-    impact_weight: float = 20.0
+    """Multiplies the Stabilizing term (after ``alpha2``): the cost of one static load of force
+    on one wheel for one step, in metres of goal distance for one step (module docstring)."""
+    accel_ref_radps2: float | None = None
+    """Angular acceleration that costs 1 in ``roll_pitch`` [rad/s^2]; default
+    :func:`static_load_accel_radps2` of the vehicle (one static load at one wheel)."""
+    impact_weight: float = 1.0
     """Cost of one static load of expected excess force on one wheel in ``wheel_impact``."""
     goal_weight: float = 1.0
     """Per metre of distance to the goal, per step."""
@@ -194,7 +309,7 @@ class NavCostConfig:
         # negative margins make the stranding check stricter, positive ones looser
         "clearance_margin_m": finite(),
         "stabilizing_weight": non_negative(),
-        "accel_ref_radps2": positive(),
+        "accel_ref_radps2": positive(none="one static load at one wheel"),
         "impact_weight": non_negative(),
         "goal_weight": non_negative(),
         "terminal_weight": non_negative(),
@@ -244,6 +359,17 @@ def vehicle_inertia_kgm2(spec: VehicleSpec) -> tuple[float, float]:
     return ixx, iyy
 
 
+def static_load_accel_radps2(spec: VehicleSpec) -> float:
+    """The rms over the wheels of the angular acceleration (roll and pitch together) that one
+    static load ``F_s`` of force at that wheel gives the vehicle,
+    ``F_s * sqrt(mean_w((y_w / I_roll)^2 + ((x_w - x_c) / I_pitch)^2))`` [rad/s^2]: the
+    ``roll_pitch`` Stabilizing's unit (5.1 rad/s^2 for the compact car)."""
+    ixx, iyy = vehicle_inertia_kgm2(spec)
+    wheels = np.asarray(spec.wheel_positions_m, dtype=np.float64)
+    arm_sq = (wheels[:, 1] / ixx) ** 2 + ((wheels[:, 0] - spec.com_x_m) / iyy) ** 2
+    return float(spec.static_wheel_load_n * math.sqrt(float(np.mean(arm_sq))))
+
+
 class ForceStability:
     """Stabilizing from the predictor's ``wheel_force`` head (``roll_pitch`` or
     ``wheel_impact``, see the module docstring).
@@ -252,7 +378,8 @@ class ForceStability:
         predictor: the head's owner; ``num_wheels`` must match the vehicle.
         spec: the vehicle (geometry, mass, inertia).
         mode: ``"roll_pitch"`` or ``"wheel_impact"``.
-        accel_ref_radps2: angular acceleration that costs 1 (``roll_pitch``) [rad/s^2].
+        accel_ref_radps2: angular acceleration that costs 1 (``roll_pitch``) [rad/s^2];
+            ``None``: :func:`static_load_accel_radps2` of ``spec``.
         impact_weight: cost per static load of expected excess (``wheel_impact``).
     """
 
@@ -262,8 +389,8 @@ class ForceStability:
         spec: VehicleSpec,
         mode: Literal["roll_pitch", "wheel_impact"] = "roll_pitch",
         *,
-        accel_ref_radps2: float = 1.0,
-        impact_weight: float = 20.0,
+        accel_ref_radps2: float | None = None,
+        impact_weight: float = 1.0,
     ) -> None:
         if predictor.num_wheels != spec.num_wheels:
             raise ValueError(
@@ -281,6 +408,8 @@ class ForceStability:
         """(W,) roll acceleration per newton at each wheel [rad/s^2/N]."""
         self.pitch_arm = torch.as_tensor(-(wheels[:, 0] - spec.com_x_m) / iyy, dtype=torch.float32)
         """(W,) pitch acceleration per newton at each wheel [rad/s^2/N]."""
+        if accel_ref_radps2 is None:
+            accel_ref_radps2 = static_load_accel_radps2(spec)
         self.accel_ref = float(accel_ref_radps2)
         self.impact_weight = float(impact_weight)
         self.num_wheels = spec.num_wheels
@@ -475,7 +604,9 @@ class NavigationCost:
         costmap: the map the cost reads.
         stability: a Stabilizing measure (:class:`ForceStability`, :class:`TerrainStability`).
         policy: a :data:`POLICIES` name.
-        config: a :class:`NavCostConfig` or a mapping of its fields.
+        config: a :class:`NavCostConfig` (used as is) or a mapping of its fields (on top of
+            ``profile``'s).
+        profile: a :data:`PROFILES` name.
     """
 
     def __init__(
@@ -485,10 +616,11 @@ class NavigationCost:
         stability: Stability | None,
         policy: str = "scate",
         config: NavCostConfig | dict | None = None,
+        *,
+        profile: str = "default",
     ) -> None:
-        if isinstance(config, dict):
-            config = from_dict(NavCostConfig, config, where="NavCostConfig")
-        self.config = config or NavCostConfig()
+        self.profile = get_profile(profile).name
+        self.config = profile_config(profile, config)
         self.policy_name = policy
         self.policy = get_policy(policy)
         self.dynamics = dynamics
@@ -564,6 +696,24 @@ class NavigationCost:
         d = ctg.index_select(0, rows.reshape(-1)).reshape(index.shape)
         d = torch.where(torch.isfinite(d), d, euclid + cfg.ctg_unreachable_m)
         return torch.where(d < 0, euclid, d)
+
+    def no_path(self, xy: torch.Tensor) -> bool:
+        """Whether the cost-to-go finds no route to the goal from world position ``xy`` (2,)
+        [m]: no cell within ``_NO_PATH_RADIUS_M`` of it has a finite cost-to-go (the vehicle's
+        own cell may be an inflated obstacle cell). ``False`` without a cost-to-go
+        (``goal_mode = "euclidean"``, before :meth:`plan_goal`) or outside the map window."""
+        ctg = self._ctg
+        if ctg is None or not np.array_equal(self._ctg_origin, self.costmap.origin_m):
+            return False
+        index, inside = self.costmap.flat_index(torch.as_tensor(xy, dtype=self.dynamics.dtype))
+        if not bool(inside):
+            return False
+        n = self.costmap.n
+        row, col = divmod(int(index), n)
+        r = max(1, math.ceil(_NO_PATH_RADIUS_M / self.costmap.cell_size_m))
+        grid = ctg[: n * n].reshape(n, n)
+        near = grid[max(0, row - r) : row + r + 1, max(0, col - r) : col + r + 1]
+        return not bool(torch.isfinite(near).any())
 
     def uncertainty_parts(
         self, wheels: MapLookup, body: MapLookup | None, chassis: MapLookup | None = None

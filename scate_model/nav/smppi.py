@@ -143,7 +143,12 @@ class SMPPI:
             raise ValueError(
                 f"noise_sigma has {len(cfg.noise_sigma)} entries, the action has {nu} dimensions"
             )
-        self.sigma = torch.tensor(cfg.noise_sigma, dtype=dtype)
+        self.base_sigma = torch.tensor(cfg.noise_sigma, dtype=dtype)
+        self.sigma = self.base_sigma.clone()
+        """(nu,) derivative noise in use [1/s] (``noise_sigma``, or widened by
+        :meth:`set_search`)."""
+        self.num_samples = cfg.num_samples
+        """K in use (``num_samples``, or widened by :meth:`set_search`)."""
         self._steps = torch.arange(1, cfg.horizon + 1, dtype=dtype)
         self.reset()
 
@@ -165,12 +170,34 @@ class SMPPI:
         self._plan_state: torch.Tensor | None = None
         self._nominal_states: torch.Tensor | None = None
 
+    def hold(self, action: Sequence[float] | torch.Tensor) -> None:
+        """``action`` was applied without the controller (e.g. a recovery manoeuvre): the
+        nominal sequence restarts from it, held constant; the last plan's record (``states``,
+        ``costs``, ``weights``) is kept."""
+        prev = torch.as_tensor(action, dtype=self.dtype).reshape(self.nu)
+        self.u_prev = torch.maximum(torch.minimum(prev, self.action_max), self.action_min)
+        self.U = self.u_prev.expand(self.config.horizon, self.nu).clone()
+        self.dU = torch.zeros(self.config.horizon, self.nu, dtype=self.dtype)
+
+    def set_search(self, samples_factor: float = 1.0, noise_factor: float = 1.0) -> None:
+        """Sample ``samples_factor`` times ``num_samples`` sequences with ``noise_factor`` times
+        ``noise_sigma`` from the next plan on (1, 1: the configured search).
+
+        Raises:
+            ValueError: a factor below 1 or not finite.
+        """
+        for name, f in (("samples_factor", samples_factor), ("noise_factor", noise_factor)):
+            if not (math.isfinite(f) and f >= 1.0):
+                raise ValueError(f"{name} must be a finite number >= 1, got {f!r}")
+        self.num_samples = max(1, round(self.config.num_samples * samples_factor))
+        self.sigma = self.base_sigma * float(noise_factor)
+
     # ------------------------------------------------------------------ sampling
     def sample(self) -> tuple[torch.Tensor, torch.Tensor]:
         """Sampled ``actions (K, T, nu)`` and realised derivative noise ``(K, T, nu)`` [1/s]
         around the nominal (draws from the generator)."""
         cfg = self.config
-        k, t, nu = cfg.num_samples, cfg.horizon, self.nu
+        k, t, nu = self.num_samples, cfg.horizon, self.nu
         eps = torch.randn(k, t, nu, generator=self.generator, dtype=self.dtype) * self.sigma
         if cfg.include_nominal:
             eps[0] = 0.0
@@ -213,11 +240,10 @@ class SMPPI:
         actions, noise = self.sample()
         states = self.rollout(state, actions)
         rollout_cost = self.cost(states, actions).to(self.dtype).reshape(-1)
-        if rollout_cost.shape != (cfg.num_samples,):
-            raise ValueError(
-                f"cost must return shape ({cfg.num_samples},), got {tuple(rollout_cost.shape)}"
-            )
-        du = torch.diff(actions, dim=1, prepend=self.u_prev.expand(cfg.num_samples, 1, self.nu))
+        k = actions.shape[0]
+        if rollout_cost.shape != (k,):
+            raise ValueError(f"cost must return shape ({k},), got {tuple(rollout_cost.shape)}")
+        du = torch.diff(actions, dim=1, prepend=self.u_prev.expand(k, 1, self.nu))
         smooth = cfg.smoothness_weight * du.square().sum(dim=(1, 2))
         control = (
             cfg.control_cost_weight

@@ -60,3 +60,31 @@ def test_barn_score_is_clipped_and_zero_on_failure() -> None:
     assert crash.barn_score == 0.0
     assert crash.time_to_goal_s is None
     assert math.isfinite(crash.path_ratio)
+
+
+def test_recovery_counts_of_the_agent_become_metrics() -> None:
+    from types import SimpleNamespace
+
+    from scate_gym.metrics import RECOVERY_FIELDS
+
+    log = _log("stuck", 20)
+    assert summarize(log).recovery_backoffs == 0  # an agent without recovery: zeros
+    log.note_agent(SimpleNamespace(recovery={"stalls": 3, "backoffs": 2, "relaxed": 1}))
+    m = summarize(log)
+    assert (m.recovery_stalls, m.recovery_backoffs, m.recovery_relaxed) == (3, 2, 1)
+    assert m.recovery_widened == m.recovery_restored == m.recovery_blocked == 0
+    assert set(RECOVERY_FIELDS.values()) <= set(m.as_dict())
+    log.note_agent(object())  # no recovery attribute: nothing kept
+    assert log.recovery == {} and summarize(log).recovery_stalls == 0
+    with pytest.raises(ValueError, match=r"unknown key\(s\) \['naps'\]"):
+        log.note_agent(SimpleNamespace(recovery={"naps": 1}))
+    with pytest.raises(ValueError, match="must be a count"):
+        log.note_agent(SimpleNamespace(recovery={"stalls": -1}))
+
+
+def test_recovery_fields_match_the_navigator_counts() -> None:
+    pytest.importorskip("torch")
+    from scate_gym.metrics import RECOVERY_FIELDS
+    from scate_model.nav.recovery import RECOVERY_COUNTS
+
+    assert tuple(RECOVERY_FIELDS) == RECOVERY_COUNTS

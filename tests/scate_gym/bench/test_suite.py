@@ -20,7 +20,7 @@ BASE = {
 
 def test_shipped_suites_parse() -> None:
     paper = load_suite("paper")
-    assert len(paper.jobs()) == 3 * 11 * (4 * 5 + 20 * 1)
+    assert len(paper.jobs()) == 3 * 12 * (4 * 5 + 20 * 1)
     assert set(paper.methods) <= set(METHODS)
     keys = [j.key for j in paper.jobs()]
     assert len(set(keys)) == len(keys)
@@ -77,7 +77,11 @@ def test_custom_method_and_override() -> None:
         }
     )
     assert suite.methods["scate"].agent == METHODS["scate"].agent
-    assert suite.methods["scate"].kwargs == {"policy": "scate", "smppi": {"num_samples": 64}}
+    assert suite.methods["scate"].kwargs == {
+        "policy": "scate",
+        "profile": "paper",
+        "smppi": {"num_samples": 64},
+    }
     assert suite.methods["mine"].kwargs == {"k": 1}
 
 
@@ -124,3 +128,31 @@ def test_scene_file_paths_get_their_stem_as_name(tmp_path: Path) -> None:
     assert job == Job("suv", str(scene), None, "pure_pursuit", 0)
     assert job.key == "suv/small/pure_pursuit/0"
     assert suite.env_kwargs(job)["scene"] == str(scene)
+
+
+def test_a_suite_chooses_the_cost_profile_per_method() -> None:
+    base = {"name": "p", "vehicles": ["suv"], "scenes": ["scenario_1"], "seeds": 1}
+    suite = parse_suite(
+        {
+            **base,
+            "methods": ["scate", "oracle", "scate_nav"],
+            "agents": {"scate": {"profile": "default"}, "oracle": {"profile": "paper"}},
+        }
+    )
+    assert suite.methods["scate"].kwargs["profile"] == "default"
+    assert suite.methods["oracle"].kwargs["profile"] == "paper"
+    assert suite.methods["scate_nav"].kwargs["profile"] == "default"  # registered
+    with pytest.raises(ValueError, match=r"profile 'fast' is not a cost profile.*'paper'"):
+        parse_suite({**base, "methods": ["scate"], "agents": {"scate": {"profile": "fast"}}})
+    with pytest.raises(ValueError, match="takes no cost profile"):
+        parse_suite(
+            {**base, "methods": ["pure_pursuit"], "agents": {"pure_pursuit": {"profile": "paper"}}}
+        )
+    with pytest.raises(ValueError, match="sets the profile twice"):
+        parse_suite(
+            {
+                **base,
+                "methods": ["scate"],
+                "agents": {"scate": {"profile": "paper", "kwargs": {"profile": "default"}}},
+            }
+        )

@@ -56,7 +56,7 @@ def test_shipped_paths_are_package_data() -> None:
     assert shipped.default_checkpoint("suv") == root / "checkpoints" / "suv" / "scate.pt"
     assert shipped.default_checkpoint("offroad_6x6", "nnpu").name == "nnpu.pt"
     assert shipped.METHODS == METHODS
-    assert set(drive.LEARNED_POLICIES) == set(POLICIES)
+    assert set(drive.LEARNED_POLICIES) == set(POLICIES) | {"scate_nav"}
     with pytest.raises(ValueError, match="unknown method 'svm'"):
         shipped.default_checkpoint("suv", "svm")
     with pytest.raises(ValueError, match="vehicle name"):
