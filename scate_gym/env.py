@@ -4,6 +4,12 @@ Observation (``Dict``, fixed shapes):
 
 - ``points`` ``(N, 3)`` float32: LiDAR returns in the ego (chassis) frame [m], zero-padded to
   ``N`` = rays per scan; ``mask`` ``(N,)`` int8 marks the valid rows (absent when ``lidar=None``).
+  With ``lidar_every = k > 1`` the LiDAR scans at the reset and every k-th step after it; the
+  steps between carry the last scan's returns re-expressed in the current chassis frame
+  (:func:`~scate_gym.observations.world_to_chassis`, the held scan a slower sensor gives) and
+  ``info["lidar_fresh"]`` is ``False``. The range noise of the scan at step ``t`` is drawn from a
+  generator keyed by the episode's sensor seed and ``t``, so a scan is the same whatever
+  ``lidar_every`` is.
 - ``state`` ``(12,)`` float32: body-frame velocity (3) [m/s], body-frame angular velocity (3)
   [rad/s], roll, pitch [rad], IMU specific force in the body frame (3) [m/s^2], steering angle
   normalised to [-1, 1]; clipped to ±60 m/s, ±60 rad/s, ±pi, ±500 m/s^2.
@@ -20,7 +26,11 @@ Episode end: terminates on ``success`` (goal radius reached), ``rollover``, ``co
 non-traversable obstacle), ``out_of_bounds`` and ``physics_diverged``; truncates on ``stuck`` and
 ``timeout``. ``info["outcome"]`` is that word, or ``"running"``. ``info`` also carries every
 field of :class:`~scate_gym.world.VehicleState` and the LiDAR's per-ray semantic classes
-(``lidar_semantic``, evaluation only) and world-frame points (``lidar_points_world``).
+(``lidar_semantic``, evaluation only) and world-frame points (``lidar_points_world``) of the last
+scan, and ``lidar_fresh`` (whether this step scanned).
+
+Worlds: a reset onto a terrain seed whose world is built (the last ``world_cache`` used) reuses
+it without a rebuild; an episode on a reused world is bit for bit the one on a fresh world.
 
 Version History:
 
@@ -31,6 +41,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Literal
 
@@ -49,6 +60,7 @@ from scate_gym.config import (
     positive,
 )
 from scate_gym.lidar import Lidar, LidarConfig, make_lidar_config
+from scate_gym.observations import world_to_chassis
 from scate_gym.terrain import Pose2D, SceneSpec, Terrain, check_seed, generate, load_scene
 from scate_gym.vehicle import VehicleSpec, load_vehicle
 from scate_gym.world import (
@@ -149,10 +161,18 @@ class EnvConfig:
     """Uniform jitter of the start position, each axis, drawn from the reset seed [m]."""
     start_jitter_yaw_deg: float = 0.0
     """Uniform jitter of the start heading, drawn from the reset seed [deg]."""
+    lidar_every: int = 1
+    """Control steps between LiDAR scans (1 = a scan every step); see the module docstring."""
+    world_cache: int = 1
+    """Built worlds (terrain + PyBullet world, about 0.4 GB and 1.5-3 s each) kept for reuse:
+    a reset onto a terrain seed whose world is cached skips the rebuild; the least recently
+    used world is closed when a new one would exceed this count."""
     reward: RewardConfig = field(default_factory=RewardConfig)
 
     BOUNDS: ClassVar[dict[str, Bound]] = {
         "physics_hz": at_least(1),
+        "lidar_every": at_least(1),
+        "world_cache": at_least(1),
         "control_hz": at_least(1),
         "time_limit_s": positive(none="the scene default"),
         "stuck_time_s": positive(),
@@ -212,25 +232,61 @@ class OffRoadEnv(gym.Env):
         self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.world: World | None = None
         self.terrain: Terrain | None = None
+        self._worlds: OrderedDict[Any, tuple[Terrain, World]] = OrderedDict()
+        """Built worlds by terrain seed (``None`` for a fixed terrain), least recent first."""
         self._last_obs: dict[str, np.ndarray] | None = None
+        self._held: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        """The last scan's world-frame points, hit mask and semantic classes."""
 
     # ------------------------------------------------------------------ episode
-    def _terrain_for(self, options: dict[str, Any]) -> Terrain:
+    def _terrain_seed(self, options: dict[str, Any]) -> int | None:
+        """The terrain seed of this reset (``None`` for a fixed terrain)."""
         if self._fixed_terrain is not None:
-            return self._fixed_terrain
+            return None
         spec = self.scene_spec
         assert spec is not None
         if spec.layout_seed is not None:
-            seed = spec.layout_seed
-        elif "terrain_seed" in options:
+            return spec.layout_seed
+        if "terrain_seed" in options:
             seed = int(options["terrain_seed"])
             check_seed(spec, seed, self.config.split)
+            return seed
+        lo, hi = spec.train_seeds if self.config.split == "train" else spec.test_seeds
+        return int(self.np_random.integers(lo, hi))
+
+    def _world_for(self, seed: int | None) -> tuple[Terrain, World]:
+        """The terrain and world of ``seed``: cached, or built (evicting the least recently
+        used world beyond ``world_cache``)."""
+        cached = self._worlds.get(seed)
+        if cached is not None:
+            self._worlds.move_to_end(seed)
+            return cached
+        while len(self._worlds) >= self.config.world_cache:
+            _, (_, old) = self._worlds.popitem(last=False)
+            old.close()
+        if seed is None:
+            assert self._fixed_terrain is not None
+            terrain = self._fixed_terrain
         else:
-            lo, hi = spec.train_seeds if self.config.split == "train" else spec.test_seeds
-            seed = int(self.np_random.integers(lo, hi))
-        if self.terrain is not None and self.terrain.seed == seed:
-            return self.terrain
-        return generate(spec, seed)
+            assert self.scene_spec is not None
+            terrain = generate(self.scene_spec, seed)
+        built = (terrain, World(terrain, self.vehicle, self.world_config))
+        self._worlds[seed] = built
+        return built
+
+    def release_world(self, seed: int | None) -> None:
+        """Close the cached world of terrain ``seed`` (nothing if none); if it is the current
+        episode's, the env needs a ``reset`` before the next ``step``."""
+        cached = self._worlds.pop(seed, None)
+        if cached is not None:
+            if cached[1] is self.world:
+                self.world, self.terrain = None, None
+            cached[1].close()
+
+    @property
+    def cached_terrain_seeds(self) -> list[int | None]:
+        """Terrain seeds whose worlds are built, least recently used first."""
+        return list(self._worlds)
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -242,18 +298,14 @@ class OffRoadEnv(gym.Env):
             raise ValueError(
                 f"unknown reset option(s) {unknown}; valid options are ['terrain_seed']"
             )
-        terrain = self._terrain_for(options)
-        if self.world is None or terrain is not self.terrain:
-            if self.world is not None:
-                self.world.close()
-            self.world = World(terrain, self.vehicle, self.world_config)
-            self.terrain = terrain
+        terrain, self.world = self._world_for(self._terrain_seed(options))
+        self.terrain = terrain
         cfg = self.config
         start = terrain.start
         jx, jy = self.np_random.uniform(-1.0, 1.0, 2) * cfg.start_jitter_m
         jyaw = math.radians(float(self.np_random.uniform(-1.0, 1.0)) * cfg.start_jitter_yaw_deg)
         pose = Pose2D(start.x_m + jx, start.y_m + jy, start.yaw_rad + jyaw)
-        self._sensor_rng = np.random.default_rng(int(self.np_random.integers(2**63)))
+        self._sensor_seed = int(self.np_random.integers(2**63))
         state = self.world.reset_vehicle(pose)
         self._goal = np.array([terrain.goal.x_m, terrain.goal.y_m])
         self._prev_distance = self._distance(state)
@@ -264,6 +316,7 @@ class OffRoadEnv(gym.Env):
         if limit is None:
             limit = max(30.0, 4.0 * self._prev_distance / self.vehicle.top_speed_mps)
         self._max_steps = max(1, round(limit / period))
+        self._held = None
         obs, extra = self._observe(state)
         self._last_obs = obs
         info = self._info(state, extra, "running", {})
@@ -342,16 +395,30 @@ class OffRoadEnv(gym.Env):
         extra: dict[str, Any] = {}
         if self.lidar is not None:
             assert self.world is not None
-            scan = self.lidar.scan(self.world, self._sensor_rng)
-            mount = np.asarray(
-                self.lidar.config.mount_xyz_m or self.vehicle.resolved_lidar_mount_m, np.float32
-            )
-            # einsum, not a BLAS matmul: OpenBLAS threads left spinning slow the next ray cast.
-            rot = self.lidar._mount_rot.astype(np.float32)
-            ego = np.einsum("nj,ij->ni", scan.points_sensor, rot) + mount
-            obs["points"] = np.where(scan.hit[:, None], ego, 0.0).astype(np.float32)
-            obs["mask"] = scan.hit.astype(np.int8)
-            extra = {"lidar_semantic": scan.semantic, "lidar_points_world": scan.points_world}
+            fresh = self._steps % self.config.lidar_every == 0 or self._held is None
+            if fresh:
+                rng = np.random.default_rng((self._sensor_seed, self._steps))
+                scan = self.lidar.scan(self.world, rng)
+                mount = np.asarray(
+                    self.lidar.config.mount_xyz_m or self.vehicle.resolved_lidar_mount_m,
+                    np.float32,
+                )
+                # einsum, not a BLAS matmul: OpenBLAS threads left spinning slow the next cast.
+                rot = self.lidar._mount_rot.astype(np.float32)
+                ego = np.einsum("nj,ij->ni", scan.points_sensor, rot) + mount
+                obs["points"] = np.where(scan.hit[:, None], ego, 0.0).astype(np.float32)
+                self._held = (scan.points_world, scan.hit, scan.semantic)
+            else:
+                assert self._held is not None
+                world_pts, hit, _ = self._held
+                obs["points"] = world_to_chassis(world_pts, hit, state.position_m, state.rpy_rad)
+            world_pts, hit, semantic = self._held
+            obs["mask"] = hit.astype(np.int8)
+            extra = {
+                "lidar_semantic": semantic if fresh else semantic.copy(),
+                "lidar_points_world": world_pts if fresh else world_pts.copy(),
+                "lidar_fresh": fresh,
+            }
         yaw = state.rpy_rad[2]
         d = self._goal - state.position_m[:2]
         cy, sy = math.cos(yaw), math.sin(yaw)
@@ -388,8 +455,9 @@ class OffRoadEnv(gym.Env):
         return info
 
     def close(self) -> None:
-        if self.world is not None:
-            self.world.close()
-            self.world = None
-            self.terrain = None
+        for _, world in self._worlds.values():
+            world.close()
+        self._worlds.clear()
+        self.world = None
+        self.terrain = None
         super().close()

@@ -50,6 +50,14 @@ scale (3), steering (1, in [-1, 1]), goal bearing in the heading frame as (cos, 
 at the goal), goal distance / ``goal_scale_m`` (1), ``min(distance, goal_near_m) /
 goal_near_m`` (1).
 
+Scan rate (``BevConfig.scan_every = k``, default 1): the encoder grids a scan at its reset call
+and every k-th call after; the calls between grid that scan's valid world-frame points
+(``info["lidar_points_world"]``) brought into the current BEV frame by ``info``'s
+``position_m`` / ``rpy_rad`` and ``obs["state"]``'s roll and pitch. The grid depends only on the
+scans at those calls, so it is the same whether the env scans every step (the benchmark) or only
+every k steps (training, ``EnvConfig.lidar_every = k``). ``scan_every`` other than 1 is part of
+:meth:`BevEncoder.layout`.
+
 No output is ever NaN: non-finite inputs are dropped (points) or read as 0 (vector, hook).
 """
 
@@ -75,7 +83,7 @@ from scate_gym.config import (
     non_negative,
     positive,
 )
-from scate_gym.rotation import level_rotation
+from scate_gym.rotation import level_rotation, rpy_matrix
 
 __all__ = [
     "BEV_CHANNELS",
@@ -87,6 +95,7 @@ __all__ = [
     "ExtraChannels",
     "layout_diff",
     "make_bev_config",
+    "world_to_chassis",
 ]
 
 LAYOUT_VERSION = 1
@@ -154,6 +163,14 @@ class BevConfig:
     goal_near_m: float = 10.0
     vector_clip: float = 5.0
     """Every vector entry is clipped to ``±vector_clip``."""
+    scan_every: int = 1
+    """Grid a LiDAR scan every ``scan_every`` encoder calls (counted from :meth:`BevEncoder.reset`,
+    the reset's observation being call 0); the calls between grid the last gridded scan's
+    world-frame points re-expressed in the current chassis frame (:func:`world_to_chassis`,
+    from ``info``'s ``lidar_points_world``, ``position_m`` and ``rpy_rad``). The same grid
+    whether the env scans every step (the benchmark) or only every ``scan_every`` steps
+    (``EnvConfig.lidar_every``, training): what a policy sees does not depend on the env's
+    sensor rate."""
 
     BOUNDS: ClassVar[dict[str, Bound]] = {
         "cells": at_least(8),
@@ -169,6 +186,7 @@ class BevConfig:
         "goal_scale_m": positive(),
         "goal_near_m": positive(),
         "vector_clip": positive(),
+        "scan_every": at_least(1),
     }
     """Accepted values of each numeric field (:func:`scate_gym.config.check_bounds`)."""
 
@@ -214,6 +232,24 @@ def make_bev_config(config: BevConfig | Mapping[str, Any] | None = None) -> BevC
     raise ValueError(f"bev config must be a BevConfig, a mapping or None, got {config!r}")
 
 
+def world_to_chassis(
+    points_world: np.ndarray, hit: np.ndarray, position_m: np.ndarray, rpy_rad: np.ndarray
+) -> np.ndarray:
+    """World-frame points ``(N, 3)`` [m] in the chassis frame of the pose ``position_m`` (3,)
+    [m], ``rpy_rad`` (3,) [rad] (:func:`~scate_gym.rotation.rpy_matrix`): ``R^T (p - position)``,
+    ``(N, 3)`` float32, rows where ``hit`` (N,) is false set to 0. The env's held scan
+    (``EnvConfig.lidar_every``) and :class:`BevEncoder`'s (``BevConfig.scan_every``) both use it,
+    so the two agree bit for bit."""
+    mask = np.asarray(hit).astype(bool)
+    rot = rpy_matrix(*(float(v) for v in np.asarray(rpy_rad, np.float64).reshape(3)))
+    offset = np.asarray(points_world)[mask].astype(np.float64)
+    offset -= np.asarray(position_m, np.float64).reshape(1, 3)
+    out = np.zeros((len(mask), 3), dtype=np.float32)
+    # einsum, not a BLAS matmul (see OffRoadEnv._observe).
+    out[mask] = np.einsum("nj,ji->ni", offset, rot)
+    return out
+
+
 class BevEncoder:
     """Raw env observation -> ``{"bev": (C, H, W) uint8, "vector": (16,) float32}``.
 
@@ -249,6 +285,9 @@ class BevEncoder:
             raise ValueError(f"extra channel names must be new and unique, repeated: {clash}")
         self.extra_channels = extra_channels
         self.extra_channel_names = names
+        self._calls = 0
+        self._held: np.ndarray | None = None
+        """(M, 3) float64 valid world points of the last gridded scan (``scan_every`` > 1)."""
         self.channel_names: tuple[str, ...] = cfg.channels + names
         h, w = cfg.cells
         self.shape: tuple[int, int, int] = (len(self.channel_names), h, w)
@@ -265,7 +304,10 @@ class BevEncoder:
     # ---------------------------------------------------------------- geometry
     def reset(self) -> None:
         """Start a new episode: calls the extra-channel hook's ``reset()`` if it has one (a
-        hook that keeps a map, e.g. the ScaTE cost channels, forgets it)."""
+        hook that keeps a map, e.g. the ScaTE cost channels, forgets it) and forgets the held
+        scan (``BevConfig.scan_every``)."""
+        self._calls = 0
+        self._held = None
         reset = getattr(self.extra_channels, "reset", None)
         if callable(reset):
             reset()
@@ -309,15 +351,22 @@ class BevEncoder:
                 "dtype": "float32",
                 "fields": list(VECTOR_FIELDS),
             },
-            "config": self.config.as_dict(),
+            "config": self._layout_config(),
         }
+
+    def _layout_config(self) -> dict[str, Any]:
+        """``config.as_dict()`` without ``scan_every`` when it is 1: a layout saved before that
+        field existed (a policy gridding every scan) still matches."""
+        config = self.config.as_dict()
+        if config["scan_every"] == 1:
+            del config["scan_every"]
+        return config
 
     # ---------------------------------------------------------------- encoding
     def bev_frame_points(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
         """``(M, 3)`` float64 valid, finite LiDAR points in the BEV frame [m]."""
-        points = np.asarray(obs["points"], dtype=np.float64)
         mask = np.asarray(obs["mask"]).astype(bool)
-        pts = points[mask]
+        pts = np.asarray(obs["points"])[mask].astype(np.float64)
         pts = pts[np.isfinite(pts).all(axis=1)]
         if self.config.level and len(pts):
             roll, pitch = (float(v) for v in np.asarray(obs["state"], np.float64)[6:8])
@@ -329,9 +378,13 @@ class BevEncoder:
 
     def grid(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
         """The built-in channels, ``(len(config.channels), H, W)`` uint8."""
+        return self.grid_of_points(self.bev_frame_points(obs))
+
+    def grid_of_points(self, pts: np.ndarray) -> np.ndarray:
+        """The built-in channels of BEV-frame points ``(M, 3)`` [m] (finite),
+        ``(len(config.channels), H, W)`` uint8."""
         cfg = self.config
         h, w = cfg.cells
-        pts = self.bev_frame_points(obs)
         row, col = self.cell_of(pts[:, 0], pts[:, 1])
         keep = row >= 0
         idx = row[keep] * w + col[keep]
@@ -427,10 +480,49 @@ class BevEncoder:
                 f"the BEV observation needs obs keys points, mask, state, goal; missing "
                 f"{missing} (make the env with a LiDAR, not lidar=None)"
             )
-        bev = self.grid(obs)
+        bev = self.grid_of_points(self._scan_points(obs, info))
         if self.extra_channels is not None:
             bev = np.concatenate([bev, self.extra(obs, info or {})], axis=0)
         return {"bev": bev, "vector": self.vector(obs)}
+
+    def _scan_points(
+        self, obs: Mapping[str, np.ndarray], info: Mapping[str, Any] | None
+    ) -> np.ndarray:
+        """The BEV-frame points to grid: ``obs``'s, or at the calls between scans
+        (``BevConfig.scan_every``) the held scan's valid world points brought into the current
+        BEV frame by the pose in ``info`` and the roll and pitch in ``obs["state"]``."""
+        k = self.config.scan_every
+        call = self._calls
+        self._calls += 1
+        if k == 1:
+            return self.bev_frame_points(obs)
+        info = info or {}
+        if call % k == 0:
+            if "lidar_points_world" not in info:
+                raise ValueError(
+                    f"BevConfig.scan_every = {k} needs the env's info with lidar_points_world "
+                    "(pass info to the encoder)"
+                )
+            world = np.asarray(info["lidar_points_world"])[np.asarray(obs["mask"]).astype(bool)]
+            world = world.astype(np.float64)
+            self._held = world[np.isfinite(world).all(axis=1)]
+            return self.bev_frame_points(obs)
+        if self._held is None:
+            return self.bev_frame_points(obs)  # no scan gridded since the reset
+        missing = [key for key in ("position_m", "rpy_rad") if key not in info]
+        if missing:
+            raise ValueError(
+                f"BevConfig.scan_every = {k} needs the env's info with position_m and rpy_rad; "
+                f"missing {missing}"
+            )
+        pos = np.nan_to_num(np.asarray(info["position_m"], np.float64).reshape(3))
+        rpy = np.nan_to_num(np.asarray(info["rpy_rad"], np.float64).reshape(3))
+        to_bev = rpy_matrix(*rpy).T  # world -> chassis
+        if self.config.level:
+            roll, pitch = np.nan_to_num(np.asarray(obs["state"], np.float64)[6:8])
+            to_bev = level_rotation(float(roll), float(pitch)) @ to_bev
+        # einsum, not a BLAS matmul (see OffRoadEnv._observe).
+        return np.einsum("nj,ij->ni", self._held - pos, to_bev)
 
 
 class BevObservation(gym.Wrapper):

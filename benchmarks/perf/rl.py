@@ -1,52 +1,121 @@
-"""RL training throughput (env steps per second) with 1 and N vectorised envs, to size a run.
+"""RL training throughput (env steps per second, PPO updates included) of the fast training env
+against today's configuration and against the physics alone, per vehicle, in one run.
 
 Run (with the package and the ``rl`` extra installed)::
 
-    python benchmarks/perf/rl.py [--algo ppo] [--n-envs 1,N] [--rollouts 2] [--repeats 2] \
-        [--n-steps 128] [--vehicle compact_car] [--scene scenario_1] [--lidar hdl32] \
-        [--update-threads 0] [--json FILE]
+    python benchmarks/perf/rl.py [--vehicles compact_car,suv,offroad_6x6] [--scene random] \
+        [--configs baseline,fast[,fast_scate]] [--n-envs N] [--rollouts 3] [--n-steps 256] \
+        [--physics-steps 300] [--extra-channels ''] [--json FILE]
 
-For each env count it builds the training vector env of ``scate_model.rl.train`` (the same
-``SubprocVecEnv``, BEV observation and learner settings that ``scate-rl train`` uses, on one
-fixed scene), lets the learner run one untimed warm-up rollout, then times ``--repeats`` blocks
-of ``--rollouts`` PPO rollouts + updates each (SAC: the same number of env steps) and reports,
-as medians over the blocks:
+Per vehicle it measures, on the same cores and close together in time:
 
-- ``train_steps_per_s``: env steps per second of ``model.learn`` (rollouts and updates): the
-  figure to divide a step budget by;
-- ``rollout_steps_per_s``: env steps per second while collecting (PPO; env stepping plus the
-  policy's forward passes);
-- ``update_s``: PPO update time per rollout [s];
-- ``startup_s``: vector env construction and first reset (worker processes, world builds) [s].
+- ``physics``: ``World.step`` alone in one process per env (``--n-envs``, default one per core),
+  all at once, on a train-split terrain of the scene: the summed control steps per second, the
+  rate the physics alone allows; measured right before each config, so that each ratio
+  compares runs made close together in time;
+- per config (``--configs``): the training vector env of ``scate_model.rl.train`` (the same
+  ``SubprocVecEnv``, BEV observation and PPO learner ``scate-rl train`` uses, on the scene),
+  untimed warm-up rollouts + updates until every env has filled its terrain pool and started
+  one more episode (at most 6), then ``--rollouts`` PPO rollouts + updates timed as one block;
+  ``train_steps_per_s`` is env steps over that wall time (resets, LiDAR, BEV, policy, IPC and
+  updates all included). The configs:
 
-``speedup`` is ``train_steps_per_s`` over that of the first (smallest) env count, measured in
-the same run. Periodic evaluation, checkpoints and CSV logging are not included (see
-``eval_every_steps`` / ``eval_episodes`` of ``TrainConfig`` to estimate their share).
+  - ``baseline``: today's settings (``terrain_pool = 0``: a terrain generated and built at every
+    reset; ``bev.scan_every = 1``: a LiDAR scan every step);
+  - ``fast``: ``rl_ppo_1m``'s settings (``terrain_pool = 3``, refreshed every 20 episodes;
+    ``bev.scan_every = 5``);
+  - ``fast_scate``: ``rl_ppo_scate_1m``'s, ``fast`` plus the ScaTE cost channels (with the
+    per-terrain prediction cache of training); ``over_fast`` is its time per step over
+    ``fast``'s (target <= 1.5).
+
+``over_physics`` = ``train_steps_per_s`` / ``physics`` (target >= 0.7 for ``fast``) and
+``over_baseline`` = ``train_steps_per_s`` / the baseline's, both from the same run. Other load
+on the machine moves every figure (the JSON records the 1-minute load average during each
+timed block): read the ratios, not the absolute rates.
 """
 
 from __future__ import annotations
 
 import argparse
 import itertools
+import multiprocessing as mp
 import os
-import statistics
 import sys
 import time
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 import scate_gym
 from scate_gym.io import atomic_write_json
 from scate_gym.lidar import LIDAR_PRESETS
 from scate_gym.provenance import run_header
 from scate_gym.terrain import load_scene
-from scate_gym.vehicle import load_vehicle
+from scate_gym.vehicle import load_vehicle, vehicle_names
 
 SEED = 0
+CONFIGS: dict[str, dict[str, Any]] = {
+    "baseline": {"terrain_pool": 0, "bev": {"scan_every": 1}},
+    "fast": {"terrain_pool": 3, "terrain_refresh_episodes": 20, "bev": {"scan_every": 5}},
+    "fast_scate": {
+        "terrain_pool": 3,
+        "terrain_refresh_episodes": 20,
+        "bev": {"scan_every": 5},
+        "extra_channels": "scate_model.rl.scate_channels:scate_channels",
+    },
+}
+"""TrainConfig overrides of each benchmarked configuration."""
+WARMUP_ROLLOUTS = 6
+"""Most untimed warm-up rollouts per config."""
 
 
-def bench(config: Any, rollouts: int, repeats: int) -> dict[str, Any]:
-    """Timings of one env count (see the module docstring)."""
+def _physics_worker(vehicle: str, scene: str, terrain_seed: int, steps: int, queue: Any) -> None:
+    """One process: ``World.step`` ``steps`` times (untimed world build); puts steps/s."""
+    import numba
+
+    numba.set_num_threads(1)
+    from scate_gym.terrain import generate
+    from scate_gym.world import World
+
+    terrain = generate(load_scene(scene), terrain_seed)
+    world = World(terrain, load_vehicle(vehicle))
+    rng = np.random.default_rng(terrain_seed)
+    actions = np.column_stack([np.full(steps, 0.6), rng.uniform(-0.5, 0.5, steps)])
+    world.reset_vehicle(terrain.start)
+    queue.put(("ready", 0.0))
+    total = 0.0
+    for action in actions:
+        t0 = time.perf_counter()
+        state = world.step(action)
+        total += time.perf_counter() - t0
+        x, y = state.position_m[:2]
+        if not (state.is_finite() and bool(terrain.in_bounds(x, y, 1.0))):
+            world.reset_vehicle(terrain.start)
+    world.close()
+    queue.put(("rate", steps / total))
+
+
+def physics_rate(vehicle: str, scene: str, n_procs: int, steps: int) -> dict[str, Any]:
+    """Summed ``World.step`` rate of ``n_procs`` concurrent processes [control steps/s]."""
+    spec = load_scene(scene)
+    lo = spec.train_seeds[0] if spec.layout_seed is None else spec.layout_seed
+    ctx = mp.get_context("forkserver")
+    queue = ctx.Queue()
+    procs = [
+        ctx.Process(target=_physics_worker, args=(vehicle, scene, lo + i, steps, queue))
+        for i in range(n_procs)
+    ]
+    for proc in procs:
+        proc.start()
+    rates = [v for kind, v in (queue.get() for _ in range(2 * n_procs)) if kind == "rate"]
+    for proc in procs:
+        proc.join()
+    return {"steps_per_s": float(sum(rates)), "per_process": rates, "steps": steps}
+
+
+def bench(config: Any, rollouts: int) -> dict[str, Any]:
+    """Training throughput of one config (see the module docstring)."""
     import torch
     from stable_baselines3.common.callbacks import BaseCallback
 
@@ -67,67 +136,82 @@ def bench(config: Any, rollouts: int, repeats: int) -> dict[str, Any]:
             phases.append(("rollout", time.perf_counter()))
 
         def _on_rollout_end(self) -> None:
-            if config.algo == "ppo":
-                torch.set_num_threads(update_threads)
+            torch.set_num_threads(update_threads)
             phases.append(("update", time.perf_counter()))
 
         def _on_step(self) -> bool:
             return True
 
     n = venv.num_envs
-    per_block = rollouts * config.n_steps * n
     try:
         torch.set_num_threads(config.torch_threads)
         model = _build_model(config, venv, SEED)
-        model.learn(config.n_steps * n, callback=Clock())  # warm-up: one rollout + update
-        blocks = []
-        for _ in range(repeats):
-            phases.clear()
-            start_steps = model.num_timesteps
-            t = time.perf_counter()
-            model.learn(per_block, callback=Clock(), reset_num_timesteps=False)
-            wall = time.perf_counter() - t
-            phases.append(("end", t + wall))
-            rollout = sum(b[1] - a[1] for a, b in itertools.pairwise(phases) if a[0] == "rollout")
-            update = sum(b[1] - a[1] for a, b in itertools.pairwise(phases) if a[0] == "update")
-            steps = model.num_timesteps - start_steps
-            blocks.append(
-                {
-                    "steps": steps,
-                    "wall_s": wall,
-                    "rollout_s": rollout,
-                    "update_s_per_rollout": update / max(1, rollouts),
-                }
-            )
+        # warm-up: rollouts + updates until every env has started the episode after its pool
+        # filled (the steady state a long run is in), at most WARMUP_ROLLOUTS
+        fill = n * (max(1, config.terrain_pool) + 1)
+        model.learn(config.n_steps * n, callback=Clock())
+        warmup = 1
+        while venv.episode_count < fill and warmup < WARMUP_ROLLOUTS:
+            model.learn(config.n_steps * n, callback=Clock(), reset_num_timesteps=False)
+            warmup += 1
+        phases.clear()
+        episodes0 = venv.episode_count
+        load0 = os.getloadavg()[0]
+        start_steps = model.num_timesteps
+        t = time.perf_counter()
+        model.learn(rollouts * config.n_steps * n, callback=Clock(), reset_num_timesteps=False)
+        wall = time.perf_counter() - t
+        phases.append(("end", t + wall))
+        pairs = list(itertools.pairwise(phases))
+        rollout = sum(b[1] - a[1] for a, b in pairs if a[0] == "rollout")
+        update = sum(b[1] - a[1] for a, b in pairs if a[0] == "update")
+        steps = model.num_timesteps - start_steps
+        episodes = venv.episode_count - episodes0
+        load = (load0 + os.getloadavg()[0]) / 2.0
     finally:
         venv.close()
         torch.set_num_threads(threads_before)
     return {
         "n_envs": n,
-        "steps_per_block": per_block,
-        "train_steps_per_s": statistics.median(b["steps"] / b["wall_s"] for b in blocks),
-        "rollout_steps_per_s": statistics.median(b["steps"] / b["rollout_s"] for b in blocks),
-        "update_s": statistics.median(b["update_s_per_rollout"] for b in blocks),
+        "steps": steps,
+        "wall_s": wall,
+        "train_steps_per_s": steps / wall,
+        "rollout_steps_per_s": steps / rollout,
+        "update_s_per_rollout": update / rollouts,
         "startup_s": startup,
-        "blocks": blocks,
+        "warmup_rollouts": warmup,
+        "episodes_timed": episodes,
+        "load_average_1min": load,
     }
 
 
-def format_table(results: list[dict[str, Any]]) -> str:
-    """The human-readable table."""
-    headers = ("envs", "train steps/s", "rollout steps/s", "update s", "startup s", "speedup")
-    base = results[0]["train_steps_per_s"]
-    rows = [
-        (
-            str(r["n_envs"]),
-            f"{r['train_steps_per_s']:.1f}",
-            f"{r['rollout_steps_per_s']:.1f}",
-            f"{r['update_s']:.2f}",
-            f"{r['startup_s']:.1f}",
-            f"{r['train_steps_per_s'] / base:.2f}",
-        )
-        for r in results
-    ]
+def format_table(results: dict[str, dict[str, Any]]) -> str:
+    """The human-readable table: one row per vehicle and config."""
+    headers = (
+        "vehicle",
+        "config",
+        "train steps/s",
+        "rollout steps/s",
+        "update s",
+        "physics steps/s",
+        "over physics",
+        "over baseline",
+    )
+    rows = []
+    for vehicle, r in results.items():
+        for name, c in r["configs"].items():
+            rows.append(
+                (
+                    vehicle,
+                    name,
+                    f"{c['train_steps_per_s']:.1f}",
+                    f"{c['rollout_steps_per_s']:.1f}",
+                    f"{c['update_s_per_rollout']:.2f}",
+                    f"{c['physics_steps_per_s']:.1f}",
+                    f"{c['over_physics']:.2f}",
+                    "-" if c.get("over_baseline") is None else f"{c['over_baseline']:.2f}",
+                )
+            )
     widths = [max(len(h), *(len(row[i]) for row in rows)) for i, h in enumerate(headers)]
     lines = [
         "  ".join(h.rjust(w) for h, w in zip(headers, widths, strict=True)),
@@ -140,26 +224,25 @@ def format_table(results: list[dict[str, Any]]) -> str:
 def parse_args(argv: list[str]) -> argparse.Namespace:
     cores = os.cpu_count() or 1
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--algo", choices=("ppo", "sac"), default="ppo")
     parser.add_argument(
-        "--n-envs",
-        default=",".join(sorted({"1", str(cores)}, key=int)),
-        help=f"comma-separated env counts (default 1,{cores} = 1 and the CPU count)",
+        "--vehicles", default="compact_car,suv,offroad_6x6", help="comma-separated vehicles"
     )
-    parser.add_argument("--rollouts", type=int, default=2, help="timed rollouts per block")
-    parser.add_argument("--repeats", type=int, default=2, help="timed blocks; figures are medians")
-    parser.add_argument("--n-steps", type=int, default=128, help="rollout length per env")
-    parser.add_argument("--vehicle", default="compact_car", help="vehicle name or TOML path")
-    parser.add_argument("--scene", default="scenario_1", help="scene name or TOML path")
+    parser.add_argument("--scene", default="random", help="training scene name or TOML path")
+    parser.add_argument(
+        "--configs",
+        default="baseline,fast",
+        help=f"comma-separated configs, of {list(CONFIGS)} (baseline first for over_baseline)",
+    )
+    parser.add_argument(
+        "--n-envs", type=int, default=cores, help=f"envs = physics processes (default {cores})"
+    )
+    parser.add_argument("--rollouts", type=int, default=3, help="timed rollouts per config")
+    parser.add_argument("--n-steps", type=int, default=256, help="rollout length per env")
+    parser.add_argument(
+        "--physics-steps", type=int, default=300, help="World.step calls per physics process"
+    )
     parser.add_argument(
         "--lidar", default="hdl32", help=f"LiDAR preset, one of {sorted(LIDAR_PRESETS)}"
-    )
-    parser.add_argument("--vec-env", choices=("subproc", "dummy"), default="subproc")
-    parser.add_argument(
-        "--update-threads",
-        type=int,
-        default=0,
-        help="torch threads of the PPO updates (0 = one per core, the TrainConfig default)",
     )
     parser.add_argument(
         "--extra-channels",
@@ -169,19 +252,21 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     )
     parser.add_argument("--json", type=Path, default=None, help="write the figures to this file")
     args = parser.parse_args(argv)
-    try:
-        args.n_envs = sorted({int(v) for v in args.n_envs.split(",") if v.strip()})
-    except ValueError:
-        parser.error(f"--n-envs must be comma-separated integers, got {args.n_envs!r}")
-    if not args.n_envs or min(args.n_envs) < 1:
-        parser.error(f"--n-envs must list counts >= 1, got {args.n_envs}")
-    for name in ("rollouts", "repeats", "n_steps"):
+    args.vehicles = [v.strip() for v in args.vehicles.split(",") if v.strip()]
+    args.configs = [c.strip() for c in args.configs.split(",") if c.strip()]
+    unknown = [c for c in args.configs if c not in CONFIGS]
+    if unknown or not args.configs:
+        parser.error(f"--configs: unknown {unknown}; valid configs are {list(CONFIGS)}")
+    if not args.vehicles:
+        parser.error(f"--vehicles is empty; valid vehicles are {vehicle_names()}")
+    for name in ("n_envs", "rollouts", "n_steps", "physics_steps"):
         if getattr(args, name) < 1:
             parser.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
     if args.lidar not in LIDAR_PRESETS:
         parser.error(f"unknown --lidar {args.lidar!r}; valid presets are {sorted(LIDAR_PRESETS)}")
     try:
-        load_vehicle(args.vehicle)
+        for v in args.vehicles:
+            load_vehicle(v)
         load_scene(args.scene)
     except ValueError as e:
         parser.error(str(e))
@@ -193,58 +278,81 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     from scate_model.rl.train import make_train_config
 
-    results = []
-    configs = {}
-    for k, n in enumerate(args.n_envs):
-        config = make_train_config(
-            algo=args.algo,
-            vehicle=args.vehicle,
-            scenes=[args.scene],
-            lidar=args.lidar,
-            n_envs=n,
-            n_steps=args.n_steps,
-            batch_size=min(256, args.n_steps * n),
-            learning_starts=0,
-            buffer_size=10_000,
-            vec_env=args.vec_env,
-            update_threads=args.update_threads,
-            extra_channels=args.extra_channels,
-        )
-        configs[n] = config.as_dict()
-        t = time.perf_counter()
-        results.append(bench(config, args.rollouts, args.repeats))
-        sys.stderr.write(
-            f"[{k + 1}/{len(args.n_envs)}] {n} env(s): {time.perf_counter() - t:.1f} s\n"
-        )
+    results: dict[str, dict[str, Any]] = {}
+    train_configs: dict[str, dict[str, Any]] = {}
+    t_all = time.perf_counter()
+    for vehicle in args.vehicles:
+        configs: dict[str, dict[str, Any]] = {}
+        physics_runs = []
+        for name in args.configs:
+            t = time.perf_counter()
+            physics = physics_rate(vehicle, args.scene, args.n_envs, args.physics_steps)
+            physics_runs.append(physics["steps_per_s"])
+            sys.stderr.write(
+                f"{vehicle} physics: {physics['steps_per_s']:.1f} steps/s "
+                f"({time.perf_counter() - t:.0f} s)\n"
+            )
+            overrides = {"extra_channels": args.extra_channels, **CONFIGS[name]}
+            config = make_train_config(
+                vehicle=vehicle,
+                scenes=[args.scene],
+                lidar=args.lidar,
+                n_envs=args.n_envs,
+                n_steps=args.n_steps,
+                batch_size=min(256, args.n_steps * args.n_envs),
+                update_threads=args.n_envs,
+                **overrides,
+            )
+            train_configs[name] = config.as_dict()
+            t = time.perf_counter()
+            r = bench(config, args.rollouts)
+            r["physics_steps_per_s"] = physics["steps_per_s"]
+            r["over_physics"] = r["train_steps_per_s"] / physics["steps_per_s"]
+            configs[name] = r
+            sys.stderr.write(
+                f"{vehicle} {name}: {r['train_steps_per_s']:.1f} steps/s "
+                f"({time.perf_counter() - t:.0f} s)\n"
+            )
+        if "baseline" in configs:
+            base = configs["baseline"]["train_steps_per_s"]
+            for r in configs.values():
+                r["over_baseline"] = r["train_steps_per_s"] / base
+        if "fast" in configs and "fast_scate" in configs:
+            fast = configs["fast"]["train_steps_per_s"]
+            configs["fast_scate"]["over_fast"] = fast / configs["fast_scate"]["train_steps_per_s"]
+        results[vehicle] = {"physics_steps_per_s": physics_runs, "configs": configs}
     print(
-        f"\nScaTE-Gym {scate_gym.__version__} RL training throughput: {args.algo}, "
-        f"{args.vehicle} on {args.scene}, LiDAR {args.lidar}, {args.vec_env} vec env, "
-        f"{args.rollouts} rollouts x {args.n_steps} steps/env per block, {args.repeats} blocks "
-        f"(medians), {os.cpu_count()} CPUs"
+        f"\nScaTE-Gym {scate_gym.__version__} RL training throughput: PPO, scene {args.scene}, "
+        f"LiDAR {args.lidar}, {args.n_envs} envs, {args.rollouts} rollouts x {args.n_steps} "
+        f"steps/env timed, {os.cpu_count()} CPUs, {time.perf_counter() - t_all:.0f} s"
         + (f", extra channels {args.extra_channels}" if args.extra_channels else "")
     )
     print(format_table(results))
     print(
-        "train steps/s = env steps per second of model.learn (rollouts + updates): divide a "
-        "step budget by it; speedup vs the first row, same run"
+        "over physics = train steps/s / World.step steps/s of one process per env, same run "
+        "(target >= 0.7); over baseline = against today's config, same run"
     )
+    for vehicle, r in results.items():
+        if "over_fast" in r["configs"].get("fast_scate", {}):
+            print(
+                f"{vehicle}: fast_scate time per step / fast's = "
+                f"{r['configs']['fast_scate']['over_fast']:.2f} (target <= 1.5)"
+            )
     if args.json is not None:
         data = {
             **run_header(argv, packages=("pybullet", "stable-baselines3", "torch")),
             "config": {
-                "algo": args.algo,
+                "vehicles": args.vehicles,
+                "scene": args.scene,
+                "configs": {name: CONFIGS[name] for name in args.configs},
                 "n_envs": args.n_envs,
                 "rollouts": args.rollouts,
-                "repeats": args.repeats,
                 "n_steps": args.n_steps,
-                "vehicle": args.vehicle,
-                "scene": args.scene,
+                "physics_steps": args.physics_steps,
                 "lidar": args.lidar,
-                "vec_env": args.vec_env,
-                "update_threads": args.update_threads,
                 "extra_channels": args.extra_channels,
                 "seed": SEED,
-                "train_configs": configs,
+                "train_configs": train_configs,
             },
             "results": results,
         }

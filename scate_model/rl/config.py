@@ -54,6 +54,12 @@ class TrainConfig:
     """Extra BEV channels (e.g. ScaTE cost channels): ``"module:factory"`` import string, see
     :func:`~scate_model.rl.agent.resolve_extra_channels`; empty = none. Stored in the manifest,
     so :class:`~scate_model.rl.agent.RLAgent` rebuilds the same hook on load."""
+    terrain_pool: int = 3
+    """Terrains each training env keeps built (about 0.4 GB each) and draws its episodes from
+    (:class:`~scate_model.rl.envs.TerrainPool`; random-layout scenes, train split); 0 = a new
+    terrain generated and built at every reset."""
+    terrain_refresh_episodes: int = 20
+    """Every this many episodes of an env, its oldest pooled terrain is replaced by a new one."""
     start_jitter_m: float = 1.0
     """Start jitter of the training and periodic-evaluation envs, each axis [m]."""
     start_jitter_yaw_deg: float = 10.0
@@ -102,7 +108,11 @@ class TrainConfig:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.torch_threads < 1:
             raise ValueError(f"torch_threads must be >= 1, got {self.torch_threads}")
-        for name in ("n_envs", "eval_every_steps", "update_threads"):
+        if self.terrain_refresh_episodes < 1:
+            raise ValueError(
+                f"terrain_refresh_episodes must be >= 1, got {self.terrain_refresh_episodes}"
+            )
+        for name in ("n_envs", "eval_every_steps", "update_threads", "terrain_pool"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
 

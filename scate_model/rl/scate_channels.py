@@ -23,11 +23,23 @@ this module approximates by the heading frame (the two differ by the roll and pi
 The hook has a ``reset()`` that :class:`~scate_gym.observations.BevEncoder` calls at every env
 reset (and :class:`~scate_model.rl.agent.RLAgent` at every agent reset): the map of one episode
 never leaks into the next.
+
+Training only: a per-terrain prediction cache. The training env
+(:func:`scate_model.rl.envs.make_env`) calls :meth:`ScateChannels.set_terrain` with the pooled
+terrain's seed at every reset; a perception whose scan falls at least ``cache_min_hit`` (by
+points) into map cells that an earlier forward pass on the same terrain predicted skips the
+network and inserts those cells' cached features and scores (points in cells not cached yet are
+left out of that perception). The map of each episode still starts empty and holds only what the
+episode's own scans covered: what the cache changes is that a cell's score and features come
+from the first viewpoint any episode predicted it from, not the current one. At test time
+(:class:`~scate_model.rl.agent.RLAgent`, the benchmark) nothing calls ``set_terrain`` and every
+perception runs the network, as before; the layout and the channels' meaning are the same.
 """
 
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -40,10 +52,56 @@ from scate_gym.vehicle import VehicleSpec
 from scate_model.learn.protocol import TraversabilityPredictor
 from scate_model.nav.costmap import CostMap, CostMapConfig
 
-__all__ = ["CHANNELS", "ScateChannels", "scate_channels"]
+__all__ = ["CHANNELS", "ScateChannels", "TerrainCache", "scate_channels"]
 
 CHANNELS = ("scate_score", "scate_known", "scate_force")
 """Channel names, in the order the hook returns them."""
+
+
+class TerrainCache:
+    """Per-cell features and scores predicted on one terrain, keyed by world cell.
+
+    Cells are ``cell_size_m`` squares on the world grid ``floor(x / s), floor(y / s)`` (the
+    cost map's cell size); each holds the mean feature ``(d,)`` and score of the points of the
+    forward pass that first predicted it.
+    """
+
+    def __init__(self, cell_size_m: float, feature_dim: int) -> None:
+        self.cell_size_m = float(cell_size_m)
+        self.keys = np.zeros(0, dtype=np.int64)
+        """Sorted cell keys."""
+        self.values = np.zeros((0, feature_dim + 1), dtype=np.float32)
+        """(M, d + 1) features, then the score, of each key."""
+
+    def cell_keys(self, points_world: np.ndarray) -> np.ndarray:
+        """(N,) int64 keys of the cells of world points (N, 3) [m]."""
+        cell = np.floor(np.asarray(points_world, np.float64)[:, :2] / self.cell_size_m)
+        cell = cell.astype(np.int64) + 2**30
+        return cell[:, 0] * 2**31 + cell[:, 1]
+
+    def find(self, keys: np.ndarray) -> np.ndarray:
+        """(N,) int64 row of each key in :attr:`values`, -1 where not cached."""
+        if len(self.keys) == 0:
+            return np.full(len(keys), -1, dtype=np.int64)
+        pos = np.minimum(np.searchsorted(self.keys, keys), len(self.keys) - 1)
+        return np.where(self.keys[pos] == keys, pos, -1)
+
+    def add(self, keys: np.ndarray, features: np.ndarray, scores: np.ndarray) -> None:
+        """Cache the per-cell means of per-point ``features`` (N, d) and ``scores`` (N,) for
+        the cells not cached yet."""
+        cells, inverse = np.unique(keys, return_inverse=True)
+        fresh = self.find(cells) < 0
+        if not fresh.any():
+            return
+        count = np.bincount(inverse, minlength=len(cells)).astype(np.float64)
+        rows = np.concatenate([features, scores[:, None]], axis=1).astype(np.float64)
+        sums = np.zeros((len(cells), rows.shape[1]))
+        np.add.at(sums, inverse, rows)
+        means = (sums / count[:, None]).astype(np.float32)
+        keys_all = np.concatenate([self.keys, cells[fresh]])
+        values_all = np.concatenate([self.values, means[fresh]])
+        order = np.argsort(keys_all, kind="stable")
+        self.keys, self.values = keys_all[order], values_all[order]
 
 
 class ScateChannels:
@@ -60,6 +118,9 @@ class ScateChannels:
         costmap: :class:`CostMapConfig` (or mapping) of the map; default 48 m at 0.25 m, which
             holds the default 32 m BEV grid wherever the vehicle is in the window.
         force_full_scale: expected peak force / static load that maps to 1 in ``scate_force``.
+        cache_min_hit: share of a scan's points in cached cells from which a perception uses
+            the terrain cache instead of the network (training only, see the module docstring).
+        cache_terrains: terrains whose caches are kept (least recently set dropped first).
 
     Raises:
         ValueError: no vehicle, a predictor of another vehicle or wheel count, bad numbers.
@@ -77,11 +138,23 @@ class ScateChannels:
         perception_every: int = 5,
         costmap: CostMapConfig | dict[str, Any] | None = None,
         force_full_scale: float = 4.0,
+        cache_min_hit: float = 0.95,
+        cache_terrains: int = 4,
     ) -> None:
         if vehicle is None:
             raise ValueError("ScaTE cost channels need the vehicle (its checkpoint fills the map)")
         if perception_every < 1:
             raise ValueError(f"perception_every must be >= 1, got {perception_every}")
+        if perception_every % bev.scan_every:
+            raise ValueError(
+                f"perception_every ({perception_every}) must be a multiple of the BEV's "
+                f"scan_every ({bev.scan_every}): the map perceives fresh scans only"
+            )
+        if not 0.0 < cache_min_hit <= 1.0 or cache_terrains < 1:
+            raise ValueError(
+                f"cache_min_hit must be in (0, 1] and cache_terrains >= 1, got {cache_min_hit}, "
+                f"{cache_terrains}"
+            )
         if not (math.isfinite(force_full_scale) and force_full_scale > 0):
             raise ValueError(f"force_full_scale must be > 0, got {force_full_scale!r}")
         self.checkpoint: Path | None = None
@@ -113,6 +186,28 @@ class ScateChannels:
         """Scans the network could not process (too few points) since the last reset."""
         self._steps = 0
         self._force: torch.Tensor | None = None
+        self.cache_min_hit = float(cache_min_hit)
+        self.cache_terrains = int(cache_terrains)
+        self._caches: OrderedDict[Any, TerrainCache] = OrderedDict()
+        self._cache: TerrainCache | None = None
+        self.forward_passes = 0
+        """Perceptions that ran the network (all time)."""
+        self.cached_perceptions = 0
+        """Perceptions answered from the terrain cache (all time)."""
+
+    def set_terrain(self, key: Any) -> None:
+        """Training only: the episodes from now on drive terrain ``key`` (e.g. its seed), whose
+        predictions are cached and reused (see the module docstring); ``None``: no cache."""
+        if key is None:
+            self._cache = None
+            return
+        cache = self._caches.pop(key, None)
+        if cache is None:
+            cache = TerrainCache(self.costmap.cell_size_m, self.costmap.feature_dim)
+        self._caches[key] = cache
+        while len(self._caches) > self.cache_terrains:
+            self._caches.popitem(last=False)
+        self._cache = cache
 
     def reset(self) -> None:
         """Forget the map (a new episode)."""
@@ -130,10 +225,42 @@ class ScateChannels:
             )
         pts = np.asarray(info["lidar_points_world"], dtype=np.float32)
         mask = obs.get("mask")
+        cache = self._cache
+        if cache is None:
+            try:
+                self.costmap.integrate(self.predictor, pts, mask)
+                self.forward_passes += 1
+            except PredictionError:
+                self.skipped_scans += 1  # too sparse a scan: keep the map as it was
+            return
+        keep = np.isfinite(pts).all(axis=1)
+        if mask is not None:
+            keep &= np.asarray(mask).reshape(-1).astype(bool)
+        x0, x1, y0, y1 = self.costmap.extent_m
+        keep &= (pts[:, 0] >= x0) & (pts[:, 0] < x1) & (pts[:, 1] >= y0) & (pts[:, 1] < y1)
+        pts = np.ascontiguousarray(pts[keep])
+        if len(pts) == 0:
+            return
+        keys = cache.cell_keys(pts)
+        rows = cache.find(keys)
+        hit = rows >= 0
+        if hit.mean() >= self.cache_min_hit:
+            values = torch.as_tensor(cache.values[rows[hit]])
+            self.costmap.insert(pts[hit], values[:, :-1], values[:, -1])
+            self.cached_perceptions += 1
+            return
         try:
-            self.costmap.integrate(self.predictor, pts, mask)
+            features, scores = self.predictor.encode(pts)
         except PredictionError:
-            self.skipped_scans += 1  # too sparse a scan: keep the map as it was
+            self.skipped_scans += 1
+            return
+        self.forward_passes += 1
+        self.costmap.insert(pts, features, scores)
+        cache.add(
+            keys,
+            torch.as_tensor(features).detach().cpu().numpy().reshape(len(pts), -1),
+            torch.as_tensor(scores).detach().cpu().numpy().reshape(-1),
+        )
 
     def __call__(self, obs: Mapping[str, np.ndarray], info: Mapping[str, Any]) -> np.ndarray:
         """``(3, H, W)`` float32 channels :data:`CHANNELS` for one env step.

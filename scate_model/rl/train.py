@@ -7,6 +7,9 @@ Output folder of :func:`train`::
                            status ("running" / "done"), timesteps of the last checkpoint
     policy.zip             the final model (when done)
     checkpoints/last.zip   the last checkpoint (and last_replay.pkl for SAC)
+    checkpoints/last_state.json  what else resuming needs: the global RNG states (torch, numpy,
+                           random), each training env's replay record
+                           (:class:`~scate_model.rl.envs.Replayable`), the episode counters
     train.csv              one row per finished training episode
     eval.csv               one row per periodic evaluation and scene
     learning_curve.png     episode return and evaluation rates against env steps
@@ -15,9 +18,22 @@ Every file is written atomically (temp file + rename). Rerunning :func:`train` o
 with the same config and seed resumes from the last checkpoint (``steps`` may grow; the one
 place that uses SB3's own ``load``, which unpickles, on a folder this run wrote: a policy is
 loaded for acting without unpickling, see :mod:`scate_model.rl.agent`); CSV rows
-after that checkpoint are dropped, so nothing is counted twice. A resumed run is not bitwise the
-uninterrupted one (the env and sampling RNG states are not checkpointed; the policy, optimiser and
-step count are).
+after that checkpoint are dropped, so nothing is counted twice.
+
+Exact resume (PPO): checkpoints are taken at rollout boundaries (the first rollout start at or
+after every ``checkpoint_every_steps``, and at the end), where the rollout buffer is empty.
+Each holds the model and optimiser (``last.zip``), the torch / numpy / ``random`` RNG states,
+every env's replay record (the RNG states before its current episode's reset and the actions
+since, replayed into the fresh envs of the resumed run) and the ``VecMonitor`` episode
+counters. A resumed PPO run therefore continues bit for bit: the same weights, the same
+``train.csv`` rows, as the uninterrupted run (``tests/scate_model/rl/test_resume.py``), given the
+same config, machine and thread counts. What is not restored: wall-clock fields (``wall_s``,
+the progress bar); the ScaTE channels' per-terrain prediction cache (``rl_ppo_scate``: a
+replayed perception may run the network where the original reused the cache, so that run
+resumes from the replayed observation, logged as not bit for bit); for SAC, nothing beyond the
+replay buffer is guaranteed bitwise. A
+checkpoint without its state file (an older run) resumes as before: RNGs reseeded with
+``seed + timesteps`` and envs reset.
 
 Seeds: training env ``i`` resets first with ``seed + i`` (``split="train"``: terrain seeds of a
 ``random``-layout scene from its train range), SB3 is seeded with ``seed`` (SB3 itself also seeds
@@ -34,8 +50,10 @@ files) and this module, the training loop; the names of all five are importable 
 
 from __future__ import annotations
 
+import json
 import math
 import os
+import random
 import time
 from collections import deque
 from collections.abc import Callable
@@ -63,7 +81,13 @@ from scate_model.rl.artifacts import (
     slim_policy,
 )
 from scate_model.rl.config import ENV_ID, TrainConfig, make_train_config
-from scate_model.rl.envs import make_encoder, make_env, make_vec_env
+from scate_model.rl.envs import (
+    get_env_states,
+    make_encoder,
+    make_env,
+    make_vec_env,
+    set_env_states,
+)
 from scate_model.rl.evaluation import EvalResult, evaluate
 
 __all__ = [
@@ -81,6 +105,63 @@ __all__ = [
     "slim_policy",
     "train",
 ]
+
+LAST_STATE = Path("checkpoints") / "last_state.json"
+"""The resume state next to ``checkpoints/last.zip`` (see the module docstring)."""
+
+
+def rng_state() -> dict[str, Any]:
+    """JSON-able states of the global torch, numpy and ``random`` generators."""
+    import torch
+
+    # SB3 draws minibatch permutations from numpy's global generator
+    kind, keys, pos, has_gauss, gauss = np.random.get_state()  # noqa: NPY002
+    version, internal, gauss_next = random.getstate()
+    return {
+        "torch": torch.get_rng_state().tolist(),
+        "numpy": [kind, keys.tolist(), int(pos), int(has_gauss), float(gauss)],
+        "random": [version, list(internal), gauss_next],
+    }
+
+
+def set_rng_state(state: dict[str, Any]) -> None:
+    """Restore :func:`rng_state`."""
+    import torch
+
+    torch.set_rng_state(torch.tensor(state["torch"], dtype=torch.uint8))
+    kind, keys, pos, has_gauss, gauss = state["numpy"]
+    keys = np.array(keys, dtype=np.uint32)
+    np.random.set_state((kind, keys, pos, has_gauss, gauss))  # noqa: NPY002
+    version, internal, gauss_next = state["random"]
+    random.setstate((version, tuple(internal), gauss_next))
+
+
+def _restore(model: Any, venv: Any, state: dict[str, Any]) -> list[int]:
+    """Put a loaded model and a fresh vector env where the checkpoint ``state`` left them;
+    returns the envs whose replay did not reach the checkpoint's observation (their replayed
+    observation replaces it: an env whose state the replay cannot re-derive, e.g. the ScaTE
+    channels' terrain cache, which is not checkpointed).
+
+    Raises:
+        RuntimeError: the checkpoint holds no last observation.
+    """
+    set_rng_state(state["rng"])
+    obs = set_env_states(venv, state["envs"])
+    last = model._last_obs
+    if last is None:
+        raise RuntimeError("the checkpoint holds no last observation to continue from")
+    differ = [
+        i
+        for i, o in enumerate(obs)
+        if not all(np.array_equal(np.asarray(last[key][i]), value) for key, value in o.items())
+    ]
+    if differ:
+        model._last_obs = {key: np.stack([o[key] for o in obs]) for key in last}
+    monitor = state["monitor"]
+    venv.episode_returns = np.array(monitor["episode_returns"], dtype=np.float32)
+    venv.episode_lengths = np.array(monitor["episode_lengths"], dtype=np.int32)
+    venv.episode_count = int(monitor["episode_count"])
+    return differ
 
 
 def _build_model(config: TrainConfig, venv: Any, seed: int) -> Any:
@@ -185,12 +266,27 @@ def train(
             from stable_baselines3 import PPO, SAC
 
             cls = {"ppo": PPO, "sac": SAC}[config.algo]
-            model = cls.load(out / LAST_CHECKPOINT, env=venv, device="cpu")
-            model.set_random_seed(seed + model.num_timesteps)
+            # force_reset=False: keep the checkpoint's last observation (the replayed envs are
+            # there); the fallback below drops it, so that learn() resets the envs.
+            model = cls.load(out / LAST_CHECKPOINT, env=venv, device="cpu", force_reset=False)
             replay = out / "checkpoints" / "last_replay.pkl"
             if config.algo == "sac" and replay.is_file():
                 model.load_replay_buffer(replay)
-            say(f"resuming {out} from {model.num_timesteps} steps")
+            state = None
+            if (out / LAST_STATE).is_file():
+                state = json.loads((out / LAST_STATE).read_text())
+            if state is not None and state.get("timesteps") == model.num_timesteps:
+                differ = _restore(model, venv, state)
+                how = (
+                    f"envs {differ} replayed to another observation: not bit for bit"
+                    if differ
+                    else "exact"
+                )
+                say(f"resuming {out} from {model.num_timesteps} steps ({how})")
+            else:
+                model.set_random_seed(seed + model.num_timesteps)
+                model._last_obs = None  # envs start new episodes
+                say(f"resuming {out} from {model.num_timesteps} steps (envs reset)")
         else:
             model = _build_model(config, venv, seed)
         # Rows logged after the checkpoint the model comes from would be counted twice.
@@ -200,6 +296,17 @@ def train(
         scenes_of_env = [config.scenes[i % len(config.scenes)] for i in range(venv.num_envs)]
 
         def checkpoint(timesteps: int) -> None:
+            state = {
+                "timesteps": timesteps,
+                "rng": rng_state(),
+                "envs": get_env_states(venv),
+                "monitor": {
+                    "episode_returns": [float(v) for v in venv.episode_returns],
+                    "episode_lengths": [int(v) for v in venv.episode_lengths],
+                    "episode_count": int(venv.episode_count),
+                },
+            }
+            atomic_write_json(out / LAST_STATE, state)
             atomic_write(out / LAST_CHECKPOINT, lambda tmp: model.save(tmp))
             if config.algo == "sac":
                 replay = out / "checkpoints" / "last_replay.pkl"
@@ -260,9 +367,16 @@ def train(
                 self.next_eval = (n // every_eval + 1) * every_eval if every_eval else math.inf
                 self.next_ckpt = (n // every_ckpt + 1) * every_ckpt
                 self.last = n
+                self.last_ckpt = n
 
             def _on_rollout_start(self) -> None:
                 torch.set_num_threads(config.torch_threads)
+                n = self.model.num_timesteps
+                # at a rollout boundary (empty rollout buffer): the exact-resume point
+                if n >= self.next_ckpt and n > self.last_ckpt:
+                    self.next_ckpt = (n // every_ckpt + 1) * every_ckpt
+                    self.last_ckpt = n
+                    checkpoint(n)
 
             def _on_rollout_end(self) -> None:
                 if config.algo == "ppo":
@@ -292,9 +406,6 @@ def train(
                     bar.set_postfix(ret=f"{np.mean(recent):.1f}", refresh=False)
                 bar.update(n - self.last)
                 self.last = n
-                if n >= self.next_ckpt:
-                    self.next_ckpt = (n // every_ckpt + 1) * every_ckpt
-                    checkpoint(n)
                 if n >= self.next_eval:
                     self.next_eval = (n // every_eval + 1) * every_eval
                     run_eval(n)

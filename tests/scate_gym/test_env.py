@@ -289,3 +289,65 @@ def test_resets_do_not_leak_clients_or_memory() -> None:
         env.close()
     assert _open_clients() == before
     assert growth < 40.0, f"RSS grew by {growth:.1f} MB over 20 terrain rebuilds"
+
+
+def _small_random_scene():
+    spec = scate_gym.terrain.load_scene("random")
+    endpoints = dataclasses.replace(spec.endpoints, distance_m=(12.0, 14.0), margin_m=3.0)
+    return dataclasses.replace(spec, size_m=(24.0, 24.0), endpoints=endpoints)
+
+
+def test_world_cache_reuses_built_worlds_and_evicts_the_least_recent() -> None:
+    env = gym.make("ScaTE-OffRoad-v0", scene=_small_random_scene(), lidar=None, world_cache=2)
+    base = env.unwrapped
+    try:
+        env.reset(seed=0, options={"terrain_seed": 11})
+        w11 = base.world
+        env.reset(options={"terrain_seed": 12})
+        w12 = base.world
+        env.reset(options={"terrain_seed": 11})
+        assert base.world is w11 and base.terrain.seed == 11  # no rebuild
+        assert base.cached_terrain_seeds == [12, 11]
+        env.reset(options={"terrain_seed": 13})  # evicts 12, the least recently used
+        assert base.cached_terrain_seeds == [11, 13]
+        with pytest.raises(p.error):
+            w12.client.getNumBodies()  # its PyBullet client is closed
+        base.release_world(11)
+        assert base.cached_terrain_seeds == [13]
+    finally:
+        env.close()
+    assert base.cached_terrain_seeds == []
+
+
+def test_held_scan_between_lidar_steps_and_scans_independent_of_the_rate() -> None:
+    """``lidar_every = 3``: steps 1, 2 re-express the reset's scan in the current chassis
+    frame; the scan at step 3 equals that of an env scanning every step (noise keyed by step)."""
+    lidar = {**dataclasses.asdict(scate_gym.lidar.LIDAR_PRESETS["tiny"]), "range_noise_std_m": 0.05}
+    envs = [
+        gym.make("ScaTE-OffRoad-v0", scene="scenario_1", lidar=lidar, lidar_every=k) for k in (3, 1)
+    ]
+    try:
+        (slow, info), (fast, _) = (e.reset(seed=4) for e in envs)
+        np.testing.assert_array_equal(slow["points"], fast["points"])
+        held = info["lidar_points_world"].copy()
+        for step in range(1, 7):
+            action = np.array([0.8, 0.3])
+            (slow, _, _, _, info), (fast, _, _, _, fast_info) = (e.step(action) for e in envs)
+            assert info["lidar_fresh"] == (step % 3 == 0) and fast_info["lidar_fresh"]
+            if step % 3 == 0:
+                np.testing.assert_array_equal(slow["points"], fast["points"])
+                np.testing.assert_array_equal(
+                    info["lidar_points_world"], fast_info["lidar_points_world"]
+                )
+                held = info["lidar_points_world"].copy()
+                continue
+            np.testing.assert_array_equal(info["lidar_points_world"], held)
+            hit = slow["mask"].astype(bool)
+            # the held scan in the current chassis frame: back to the world with the pose
+            rot = scate_gym.rotation.rpy_matrix(*info["rpy_rad"])
+            back = slow["points"][hit].astype(np.float64) @ rot.T + info["position_m"]
+            np.testing.assert_allclose(back, held[hit], atol=1e-4)
+            assert not np.array_equal(slow["points"], fast["points"])  # the vehicle moved
+    finally:
+        for e in envs:
+            e.close()

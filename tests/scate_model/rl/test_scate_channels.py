@@ -147,3 +147,36 @@ def test_shipped_checkpoint_fills_the_channels_on_the_env_and_resets_with_it() -
         np.testing.assert_array_equal(obs["bev"][-3:], first)  # same seed, fresh map
     finally:
         env.close()
+
+
+def test_terrain_cache_answers_a_revisited_terrain_without_the_network() -> None:
+    """Training sets the terrain: a second episode over the cells a first one predicted skips
+    the network and gives the same channels; without ``set_terrain`` (the benchmark) every
+    perception runs the network."""
+    hook = _hook(perception_every=1)
+    cloud = _cloud(obstacle_x_m=5.0)
+    hook.set_terrain(7)
+    first = _step(hook, cloud)
+    assert (hook.forward_passes, hook.cached_perceptions) == (1, 0)
+    hook.reset()
+    again = _step(hook, cloud)
+    assert (hook.forward_passes, hook.cached_perceptions) == (1, 1)
+    np.testing.assert_allclose(again, first, atol=1e-6)
+    hook.set_terrain(8)  # another terrain: its own cache
+    hook.reset()
+    _step(hook, cloud)
+    assert hook.forward_passes == 2
+    hook.set_terrain(None)
+    for _ in range(2):
+        hook.reset()
+        _step(hook, cloud)
+    assert (hook.forward_passes, hook.cached_perceptions) == (4, 1)
+
+
+def test_perception_rate_must_be_a_multiple_of_the_scan_rate() -> None:
+    with pytest.raises(ValueError, match=r"perception_every \(5\) must be a multiple"):
+        ScateChannels(
+            BevConfig(cells=(16, 16), cell_size_m=1.0, behind_m=4.0, scan_every=2),
+            CAR,
+            predictor=HeightPredictor(static_n=CAR.static_wheel_load_n),
+        )

@@ -72,4 +72,7 @@ def test_train_config_takes_a_shipped_name(monkeypatch, tmp_path: Path, capsys) 
     assert main([*argv, "--config", "rl_ppo_scate"]) == 0
     assert seen["config"].steps == 15000 and seen["config"].extra_channels.endswith("channels")
     assert main([*argv, "--config", "rl_ppo_typo"]) == 2
-    assert "['rl_ppo', 'rl_ppo_scate']" in capsys.readouterr().err
+    assert "['rl_ppo', 'rl_ppo_1m', 'rl_ppo_scate', 'rl_ppo_scate_1m']" in capsys.readouterr().err
+    assert main([*argv, "--config", "rl_ppo_1m"]) == 0
+    fast = seen["config"]
+    assert (fast.steps, fast.terrain_pool, fast.bev.scan_every) == (1_000_000, 3, 5)
