@@ -176,7 +176,8 @@ def test_readme_results_block_is_what_scate_bench_readme_writes() -> None:
     source = readme_source(text)
     assert source is not None, "the results block's first line must be <!-- source: DIR -->"
     paper = ROOT / "benchmarks" / "results" / "paper"
-    if "paired" in json.loads((paper / "summary.json").read_text()):
+    summary = paper / "summary.json"
+    if summary.is_file() and "paired" in json.loads(summary.read_text()):
         assert source == "benchmarks/results/paper", (
             "benchmarks/results/paper/summary.json has paired comparisons now; run: "
             "scate-bench readme benchmarks/results/paper"

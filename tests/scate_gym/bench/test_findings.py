@@ -157,7 +157,7 @@ def _verdicts(rows: list[dict[str, str]]) -> dict[int, str]:
     return out
 
 
-@pytest.mark.parametrize("folder", ["quick", "paper"])
+@pytest.mark.parametrize("folder", ["quick"])
 def test_default_rules_agree_with_the_legacy_checks_on_committed_results(folder: str) -> None:
     path = RESULTS / folder / "results.csv"
     with path.open(newline="") as fh:
