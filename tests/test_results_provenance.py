@@ -37,7 +37,7 @@ def shipped_sha(rel: str) -> str | None:
 
 
 def test_results_folders_are_found() -> None:
-    assert {p.parent.name for p in READMES} >= {"model", "navigation", "paper", "perf"}
+    assert {p.parent.name for p in READMES} >= {"model", "quick", "ground_truth", "perf"}
 
 
 @pytest.mark.parametrize("readme", READMES, ids=lambda p: str(p.parent.relative_to(RESULTS)))
@@ -77,17 +77,31 @@ def test_results_csv_digests_are_the_shipped_files(path: Path) -> None:
     assert any(r["checkpoint_sha256"] or r["policy_sha256"] for r in rows)
 
 
-def test_report_marks_the_paper_suite_learned_rows_stale(tmp_path: Path) -> None:
-    src = RESULTS / "paper"
-    out = tmp_path / "paper"
+def test_report_marks_rows_made_with_another_checkpoint_stale(tmp_path: Path) -> None:
+    """The committed quick run, with the compact car's learned rows re-labelled as made by a
+    checkpoint that does not ship: those rows are marked stale, the others are not."""
+    src = RESULTS / "quick"
+    out = tmp_path / "quick"
     out.mkdir()
-    for name in ("results.csv", "suite.json"):
-        shutil.copy(src / name, out / name)
+    shutil.copy(src / "suite.json", out / "suite.json")
+    with open(src / "results.csv", newline="") as fh:
+        reader = csv.DictReader(fh)
+        fields, rows = reader.fieldnames, list(reader)
+    for row in rows:
+        if row["vehicle"] == "compact_car" and row["checkpoint_sha256"]:
+            row["checkpoint_sha256"] = "0" * 64
+    with open(out / "results.csv", "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fields, lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(rows)
     warnings: list[str] = []
     write_report(out, plots=False, on_warning=warnings.append)
     md = (out / "summary.md").read_text()
-    for method in ("scate", "no_classification", "no_regression", "wheel_impact", "svdd", "nnpu"):
-        assert f"| {method} (stale) |" in md, method
-    for method in ("oracle", "geometric", "pure_pursuit", "rl_ppo"):
-        assert f"| {method} |" in md, method  # read no checkpoint that changed
+    compact = md[md.index("## compact_car") : md.index("## offroad_6x6")]
+    six = md[md.index("## offroad_6x6") : md.index("## By scene")]
+    for method in ("scate", "no_classification", "no_regression"):
+        assert f"| {method} (stale) |" in compact, method
+        assert f"| {method} |" in six, method
+    for method in ("oracle", "geometric", "pure_pursuit"):
+        assert f"| {method} |" in compact, method  # read no checkpoint
     assert any(w.startswith("scate on compact_car:") and "shipped" in w for w in warnings)

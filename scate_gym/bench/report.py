@@ -115,9 +115,17 @@ def summary_markdown(
     if command:
         lines += [f"Made by `{command}`" + (f" with scate-gym {version}." if version else "."), ""]
     per_terrain = suite.get("random_seeds") or len(suite["seeds"])
+    tiers = sum(
+        len(t.get("terrain_seeds") or ()) * (t.get("seeds") or len(suite["seeds"]))
+        for t in suite.get("procedural") or ()
+    )
     total = (
         len(suite["vehicles"])
-        * (len(suite["scenes"]) * len(suite["seeds"]) + suite["random_scenes"] * per_terrain)
+        * (
+            len(suite["scenes"]) * len(suite["seeds"])
+            + suite["random_scenes"] * per_terrain
+            + tiers
+        )
         * len(suite["methods"])
     )
     lines += [

@@ -283,6 +283,9 @@ def _toml_form(suite: dict[str, Any]) -> dict[str, Any]:
         raw["max_steps"] = suite["max_steps"]
     if suite.get("random_seeds") is not None:
         raw["random_seeds"] = suite["random_seeds"]
+    for key in ("procedural", "compare", "findings"):
+        if suite.get(key) is not None:
+            raw[key] = suite[key]
     if agents:
         raw["agents"] = agents
     return raw

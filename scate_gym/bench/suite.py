@@ -26,12 +26,35 @@ A suite file (``benchmarks/suites/<name>.toml``)::
     [agents.scate]                   # another cost profile for a built-in SMPPI method
     profile = "default"              # (scate_gym.methods.COST_PROFILES; = kwargs.profile)
 
+    [[procedural]]                   # a tier: terrains of a procedural scene's test split
+    scene = "random_hard"            # by name or TOML path (layout_seed unset)
+    count = 20                       # the first `count` terrains of the test split, or
+    solvable = true                  # the first `count` with a route for every vehicle
+    seeds = 1                        # episodes per terrain (default: all of `seeds`)
+
+    [compare]                        # paired comparisons of the report (scate_gym.bench.report)
+    reference = "scate"
+    alpha = 0.05
+
+    [[findings]]                     # rules of scate_gym.bench.findings (default: the paper's)
+    id = "..."
+
 Each cell (vehicle, scene, method) runs once per episode seed; the seed is the env's
 ``reset(seed=)`` (start pose jitter, sensor noise) and the agent's ``seed`` keyword (its
 sampling); a random terrain runs the first ``random_seeds`` of them (all by default), so with
 ``random_seeds = 1`` the ``random`` cell of a method is one episode on each of
 ``random_scenes`` terrains. A ``random`` scene ``k`` is terrain ``test_seeds[0] + k`` of
 ``terrains/random.toml`` (``split = "test"``), never one the RL baselines trained on.
+
+A ``[[procedural]]`` tier runs ``count`` terrains of its scene's test split, ``seeds`` episodes
+each (its key ``vehicle/<scene>@<terrain>/method/seed``). With ``solvable = true`` they are the
+first ``count`` on which every suite vehicle has a route
+(:func:`scate_gym.solvable.solvable_seeds`, cached), found once, when the suite's jobs, manifest
+or digest are first asked for; the chosen terrains are part of :meth:`Suite.as_dict` (a tier's
+``terrain_seeds``, which a suite file may also list itself) and of the digest. ``[compare]``
+and ``[[findings]]`` are checked when the suite is parsed, carried in :meth:`Suite.as_dict` for
+the report, and left out of the digest (like ``description``): they judge the rows, they do not
+change them.
 
 Methods are names in :data:`scate_gym.methods.METHODS` (the built-in navigators, taken by import
 string so this module never imports torch) or tables of the suite's own ``[agents]``.
@@ -57,6 +80,7 @@ from scate_gym.vehicle import load_vehicle
 __all__ = [
     "SUITES_DIR",
     "Job",
+    "ProceduralTier",
     "Suite",
     "load_suite",
     "parse_suite",
@@ -93,7 +117,12 @@ _SUITE_KEYS = (
     "env",
     "sensor",
     "agents",
+    "procedural",
+    "compare",
+    "findings",
 )
+_TIER_KEYS = ("scene", "count", "solvable", "seeds", "terrain_seeds")
+_NOT_DIGESTED = ("description", "compare", "findings")
 _ENV_FORBIDDEN = ("vehicle", "scene", "split")
 _SENSOR_KEYS = ("range_noise_std_m",)
 
@@ -105,7 +134,8 @@ class Job:
     vehicle: str
     scene: str
     terrain_seed: int | None
-    """Terrain of a ``random`` scene (test split), ``None`` for a fixed layout."""
+    """Terrain of a procedural scene (``random`` or a tier; test split), ``None`` for a fixed
+    layout."""
     method: str
     seed: int
 
@@ -116,7 +146,8 @@ class Job:
 
     @property
     def scene_label(self) -> str:
-        """``scenario_1``, or ``random@1000003`` for a random terrain."""
+        """``scenario_1``, or ``random@1000003`` / ``random_hard@5000007`` for a procedural
+        terrain."""
         sid = self.scene_id
         return sid if self.terrain_seed is None else f"{sid}@{self.terrain_seed}"
 
@@ -129,6 +160,27 @@ class Job:
 def scene_id(scene: str) -> str:
     """``scenario_1`` for ``scenario_1``; ``small`` for ``path/to/small.toml``."""
     return Path(scene).stem if scene.endswith(".toml") else scene
+
+
+@dataclass(frozen=True)
+class ProceduralTier:
+    """One ``[[procedural]]`` table of a suite: terrains of a procedural scene's test split."""
+
+    scene: str
+    """Scene name or TOML path (procedural: ``layout_seed`` unset)."""
+    count: int
+    """Terrains of the tier (>= 1, at most the test split's size)."""
+    solvable: bool = False
+    """Only terrains with a route for every suite vehicle (else the first ``count``)."""
+    seeds: int | None = None
+    """Episodes per terrain (the first ones of the suite's ``seeds``); ``None``: all."""
+    terrain_seeds: tuple[int, ...] | None = None
+    """The terrains, when given (a suite file or a manifest); ``None``: chosen on first use."""
+
+    @property
+    def scene_id(self) -> str:
+        """The scene's name (file stem of a TOML path)."""
+        return scene_id(self.scene)
 
 
 @dataclass(frozen=True)
@@ -147,6 +199,15 @@ class Suite:
     max_steps: int | None = None
     random_seeds: int | None = None
     """Seeds per random terrain (the first ones of ``seeds``); ``None``: all."""
+    procedural: tuple[ProceduralTier, ...] = ()
+    """The ``[[procedural]]`` tiers, in file order."""
+    compare: dict[str, Any] | None = None
+    """The ``[compare]`` table as given (validated; not part of the digest)."""
+    findings: tuple[dict[str, Any], ...] | None = None
+    """The ``[[findings]]`` tables as given (validated; not part of the digest)."""
+    _tier_seeds: dict[int, tuple[int, ...]] = dataclasses.field(
+        default_factory=dict, init=False, repr=False, compare=False
+    )
 
     BOUNDS: ClassVar[dict[str, Bound]] = {
         "random_scenes": at_least(0),
@@ -181,20 +242,66 @@ class Suite:
         lo, _ = load_scene(RANDOM_SCENE).test_seeds
         return tuple(lo + k for k in range(self.random_scenes))
 
+    def tier_seeds(self, index: int) -> tuple[int, ...]:
+        """The terrains of tier ``procedural[index]`` (test split, ascending): as given, the
+        first ``count`` of the split, or (``solvable``) the first ``count`` with a route for
+        every vehicle, found once per suite object and cached on disk by
+        :func:`scate_gym.solvable.solvable_seeds`.
+
+        Raises:
+            ValueError: fewer than ``count`` solvable terrains in the split.
+        """
+        if index in self._tier_seeds:
+            return self._tier_seeds[index]
+        tier = self.procedural[index]
+        if tier.terrain_seeds is not None:
+            seeds = tier.terrain_seeds
+        elif tier.solvable:
+            from scate_gym.solvable import solvable_seeds
+
+            specs = [load_vehicle(v) for v in self.vehicles]
+            try:
+                found = solvable_seeds(tier.scene, specs, "test", tier.count)
+            except ValueError as exc:
+                raise ValueError(
+                    f"suite {self.name!r} [[procedural]] {tier.scene!r}: {exc}"
+                ) from exc
+            seeds = tuple(int(s) for s in found)
+        else:
+            lo, _ = load_scene(tier.scene).test_seeds
+            seeds = tuple(lo + k for k in range(tier.count))
+        self._tier_seeds[index] = seeds
+        return seeds
+
+    def _procedural_scenes(self) -> list[tuple[str, int, tuple[int, ...]]]:
+        """``(scene, terrain, episode seeds)`` of every procedural terrain, in order."""
+        out = [(RANDOM_SCENE, t, self.episode_seeds(t)) for t in self.terrain_seeds()]
+        for i, tier in enumerate(self.procedural):
+            episodes = self.seeds if tier.seeds is None else self.seeds[: tier.seeds]
+            out += [(tier.scene, t, episodes) for t in self.tier_seeds(i)]
+        return out
+
     def jobs(self) -> list[Job]:
-        """Every episode, vehicle-major then scene, method, seed."""
-        scenes: list[tuple[str, int | None]] = [(s, None) for s in self.scenes]
-        scenes += [(RANDOM_SCENE, t) for t in self.terrain_seeds()]
+        """Every episode, vehicle-major then scene (fixed, ``random``, tiers), method, seed."""
+        scenes: list[tuple[str, int | None, tuple[int, ...]]] = [
+            (s, None, self.seeds) for s in self.scenes
+        ]
+        scenes += self._procedural_scenes()
         return [
             Job(v, s, t, m, seed)
             for v in self.vehicles
-            for s, t in scenes
+            for s, t, episodes in scenes
             for m in self.methods
-            for seed in self.episode_seeds(t)
+            for seed in episodes
         ]
 
     def _scene_ids(self) -> tuple[str, ...]:
         return tuple(scene_id(s) for s in self.scenes)
+
+    def scene_names(self) -> tuple[str, ...]:
+        """Every scene name of the suite: fixed, ``random`` (when used), then the tiers'."""
+        names = [*self._scene_ids(), *((RANDOM_SCENE,) if self.random_scenes else ())]
+        return (*names, *(t.scene_id for t in self.procedural))
 
     def env_kwargs(self, job: Job) -> dict[str, Any]:
         """``gym.make("ScaTE-OffRoad-v0", **kwargs)`` for ``job``."""
@@ -212,7 +319,9 @@ class Suite:
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-able content (what the results folder's manifest stores and hashes;
-        ``random_seeds`` only when set, so suites without it keep their digest)."""
+        ``random_seeds``, ``procedural``, ``compare`` and ``findings`` only when set, so suites
+        without them keep their digest). A ``solvable`` tier's terrains are found here on
+        first use (:meth:`tier_seeds`)."""
         content = {
             "name": self.name,
             "description": self.description,
@@ -227,12 +336,30 @@ class Suite:
         }
         if self.random_seeds is not None:
             content["random_seeds"] = self.random_seeds
+        if self.procedural:
+            tiers = []
+            for i, tier in enumerate(self.procedural):
+                entry: dict[str, Any] = {
+                    "scene": tier.scene,
+                    "count": tier.count,
+                    "solvable": tier.solvable,
+                    "terrain_seeds": list(self.tier_seeds(i)),
+                }
+                if tier.seeds is not None:
+                    entry["seeds"] = tier.seeds
+                tiers.append(entry)
+            content["procedural"] = tiers
+        if self.compare is not None:
+            content["compare"] = dict(self.compare)
+        if self.findings is not None:
+            content["findings"] = [dict(r) for r in self.findings]
         return content
 
     def digest(self) -> str:
-        """sha256 of :meth:`as_dict` (the description excluded): what makes two suites the
-        same experiment."""
-        content = {k: v for k, v in self.as_dict().items() if k != "description"}
+        """sha256 of :meth:`as_dict` without ``description``, ``compare`` and ``findings``
+        (which describe or judge the rows, not make them): what makes two suites the same
+        experiment."""
+        content = {k: v for k, v in self.as_dict().items() if k not in _NOT_DIGESTED}
         blob = json.dumps(content, sort_keys=True, default=str).encode()
         return hashlib.sha256(blob).hexdigest()
 
@@ -244,19 +371,15 @@ class Suite:
         methods: list[str] | None = None,
         seeds: int | None = None,
     ) -> list[Job]:
-        """The suite's jobs restricted to some vehicles, scenes (``random`` for all random
-        terrains), methods, and the first ``seeds`` seeds.
+        """The suite's jobs restricted to some vehicles, scenes (``random`` or a tier's scene
+        for all its terrains), methods, and the first ``seeds`` seeds.
 
         Raises:
             ValueError: a name that is not in the suite (naming it and the suite's).
         """
         for what, asked, have in (
             ("vehicle", vehicles, self.vehicles),
-            (
-                "scene",
-                scenes,
-                (*self._scene_ids(), *((RANDOM_SCENE,) if self.random_scenes else ())),
-            ),
+            ("scene", scenes, self.scene_names()),
             ("method", methods, tuple(self.methods)),
         ):
             for name in asked or ():
@@ -351,6 +474,93 @@ def _methods(raw: dict[str, Any], where: str) -> dict[str, MethodSpec]:
     return out
 
 
+def _is_int(x: Any) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool)
+
+
+def _tier(table: Any, where: str, n_seeds: int) -> ProceduralTier:
+    """One ``[[procedural]]`` table, checked (``where`` names it)."""
+    if not isinstance(table, dict):
+        raise ValueError(f"{where} must be a table with scene and count")
+    unknown = sorted(set(table) - set(_TIER_KEYS))
+    if unknown:
+        raise ValueError(f"{where}: unknown key(s) {unknown}; valid keys are {sorted(_TIER_KEYS)}")
+    scene = table.get("scene")
+    if not isinstance(scene, str) or not scene:
+        raise ValueError(f"{where}: scene must be a procedural scene's name or TOML path")
+    try:
+        spec = load_scene(scene)
+    except ValueError as exc:
+        raise ValueError(f"{where}: scene {scene!r}: {exc}") from exc
+    if spec.layout_seed is not None or spec.test_seeds is None:
+        raise ValueError(
+            f"{where}: scene {scene!r} is a fixed layout (layout_seed set); list it in "
+            "'scenes', a tier needs a procedural scene (test_seeds)"
+        )
+    lo, hi = spec.test_seeds
+    given = table.get("terrain_seeds")
+    count = table.get("count", len(given) if isinstance(given, list) else None)
+    if not _is_int(count) or not 1 <= count <= hi - lo:
+        raise ValueError(
+            f"{where}: count must be an integer in 1..{hi - lo} (the test split of "
+            f"{scene!r}), got {count!r}"
+        )
+    solvable = table.get("solvable", False)
+    if not isinstance(solvable, bool):
+        raise ValueError(f"{where}: solvable must be true or false, got {solvable!r}")
+    seeds = table.get("seeds")
+    if seeds is not None and (not _is_int(seeds) or not 1 <= seeds <= n_seeds):
+        raise ValueError(
+            f"{where}: seeds must be an integer in 1..{n_seeds} (the number of seeds), "
+            f"got {seeds!r}"
+        )
+    terrain_seeds = None
+    if given is not None:
+        if (
+            not isinstance(given, list)
+            or len(given) != count
+            or not all(_is_int(t) and lo <= t < hi for t in given)
+            or len(set(given)) != len(given)
+        ):
+            raise ValueError(
+                f"{where}: terrain_seeds must be {count} (count) distinct integers of the "
+                f"test split [{lo}, {hi}) of {scene!r}, got {given!r}"
+            )
+        terrain_seeds = tuple(given)
+    return ProceduralTier(scene, count, solvable, seeds, terrain_seeds)
+
+
+def _tiers(raw: Any, where: str, n_seeds: int) -> tuple[ProceduralTier, ...]:
+    if raw is None:
+        return ()
+    if not isinstance(raw, list) or not raw:
+        raise ValueError(f"{where}: procedural must be a non-empty array of [[procedural]] tables")
+    return tuple(_tier(t, f"{where} [[procedural]][{i}]", n_seeds) for i, t in enumerate(raw))
+
+
+def _judging(raw: dict[str, Any], where: str) -> tuple[dict | None, tuple[dict, ...] | None]:
+    """``[compare]`` and ``[[findings]]``, checked by the report's own parsers."""
+    from scate_gym.bench.findings import parse_rules
+    from scate_gym.bench.report import comparison_settings
+
+    compare = raw.get("compare")
+    if compare is not None:
+        try:
+            comparison_settings({"compare": compare})
+        except ValueError as exc:
+            raise ValueError(f"{where}: {exc}") from exc
+        if not compare:
+            raise ValueError(f"{where}: [compare] is empty; set reference and/or alpha")
+        compare = dict(compare)
+    findings = raw.get("findings")
+    if findings is not None:
+        if not isinstance(findings, list) or not findings:
+            raise ValueError(f"{where}: findings must be a non-empty array of [[findings]] tables")
+        parse_rules(findings, where=f"{where} [[findings]]")
+        findings = tuple(dict(r) for r in findings)
+    return compare, findings
+
+
 def parse_suite(raw: Mapping[str, Any], where: str = "suite") -> Suite:
     """Build a :class:`Suite` from a parsed TOML mapping, checking every name.
 
@@ -387,7 +597,10 @@ def parse_suite(raw: Mapping[str, Any], where: str = "suite") -> Suite:
         except ValueError as exc:
             raise ValueError(f"{where}: scene {s!r}: {exc}") from exc
         if spec.layout_seed is None:
-            raise ValueError(f"{where}: scene {s!r} is procedural; use random_scenes = N for those")
+            raise ValueError(
+                f"{where}: scene {s!r} is procedural; use random_scenes = N (random) or a "
+                "[[procedural]] table for those"
+            )
     random_scenes = raw.get("random_scenes", 0)
     if not isinstance(random_scenes, int) or isinstance(random_scenes, bool) or random_scenes < 0:
         raise ValueError(f"{where}: random_scenes must be an integer >= 0, got {random_scenes!r}")
@@ -395,8 +608,6 @@ def parse_suite(raw: Mapping[str, Any], where: str = "suite") -> Suite:
         lo, hi = load_scene(RANDOM_SCENE).test_seeds
         if random_scenes > hi - lo:
             raise ValueError(f"{where}: random_scenes must be <= {hi - lo} (the test split)")
-    if not scenes and not random_scenes:
-        raise ValueError(f"{where}: no scenes: give 'scenes' and/or random_scenes > 0")
     methods = _methods(raw, where)
     seeds_raw = raw.get("seeds", 1)
     if isinstance(seeds_raw, int) and not isinstance(seeds_raw, bool):
@@ -415,6 +626,20 @@ def parse_suite(raw: Mapping[str, Any], where: str = "suite") -> Suite:
             f"{where}: seeds must be a count >= 1 or a list of distinct integers >= 0, "
             f"got {seeds_raw!r}"
         )
+    procedural = _tiers(raw.get("procedural"), where, len(seeds))
+    if not scenes and not random_scenes and not procedural:
+        raise ValueError(
+            f"{where}: no scenes: give 'scenes', random_scenes > 0 and/or [[procedural]] tiers"
+        )
+    taken = [*ids, *([RANDOM_SCENE] if random_scenes else [])]
+    for tier in procedural:
+        if tier.scene_id in taken:
+            raise ValueError(
+                f"{where}: [[procedural]] scene {tier.scene_id!r} is already in the suite "
+                f"(scenes: {taken}); give each scene once"
+            )
+        taken.append(tier.scene_id)
+    compare, findings = _judging(raw, where)
     random_seeds = raw.get("random_seeds")
     if random_seeds is not None:
         if not random_scenes:
@@ -466,6 +691,9 @@ def parse_suite(raw: Mapping[str, Any], where: str = "suite") -> Suite:
             sensor=dict(sensor),
             max_steps=max_steps,
             random_seeds=random_seeds,
+            procedural=procedural,
+            compare=compare,
+            findings=findings,
         )
     except ValueError as exc:
         raise ValueError(f"{where}: {exc}") from exc

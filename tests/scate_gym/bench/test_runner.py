@@ -190,3 +190,31 @@ def test_adopt_copies_the_rows_a_revised_suite_still_runs_the_same(tmp_path: Pat
     assert finished.episodes_run == 4 and finished.episodes_skipped == 2
     run_suite(new, tmp_path / "fresh", progress=False)
     assert rows_of(tmp_path / "new") == rows_of(tmp_path / "fresh")
+
+
+def test_procedural_tier_runs_each_terrain_of_its_scene(tmp_path: Path) -> None:
+    import numpy as np
+
+    from tests.scate_gym.collect.scenes import write_small_random_scene
+
+    scene = write_small_random_scene(tmp_path)
+    suite = tiny_suite(
+        tmp_path,
+        vehicles=["suv"],
+        methods=["pure_pursuit"],
+        agents={},
+        seeds=1,
+        max_steps=5,
+        procedural=[{"scene": str(scene), "count": 2}],
+    )
+    tier = [j for j in suite.jobs() if j.terrain_seed is not None]
+    run_suite(suite, tmp_path / "out", jobs=tier, progress=False)
+    rows = rows_of(tmp_path / "out")
+    assert [(r["key"], r["scene"], r["terrain_seed"]) for r in rows] == [
+        ("suv/small_random@100/pure_pursuit/0", "small_random", "100"),
+        ("suv/small_random@101/pure_pursuit/0", "small_random", "101"),
+    ]
+    assert all(r["outcome"] != "error" for r in rows), rows
+    # each terrain is its own layout: the start poses differ
+    starts = [np.load(path_file(tmp_path / "out", r["key"]))[0] for r in rows]
+    assert not np.allclose(starts[0][:2], starts[1][:2])

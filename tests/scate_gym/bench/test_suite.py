@@ -156,3 +156,157 @@ def test_a_suite_chooses_the_cost_profile_per_method() -> None:
                 "agents": {"scate": {"profile": "paper", "kwargs": {"profile": "default"}}},
             }
         )
+
+
+RULE = {
+    "id": "pp_vs_pp",
+    "statement": "Pure pursuit succeeds more often than itself (never).",
+    "scenes": ["scenario_1"],
+    "a": {"method": "pure_pursuit", "vehicle": "suv"},
+    "b": {"method": "pure_pursuit", "vehicle": "suv"},
+    "tests": [{"metric": "success", "op": ">"}],
+}
+
+
+def test_two_procedural_tiers_expand_to_their_terrains_and_keys() -> None:
+    from scate_gym.terrain_spec import load_scene
+
+    suite = parse_suite(
+        {
+            **BASE,
+            "seeds": 3,
+            "random_scenes": 1,
+            "random_seeds": 1,
+            "procedural": [
+                {"scene": "random_hard", "count": 2, "seeds": 2},
+                {"scene": "random_easy", "count": 3},
+            ],
+        }
+    )
+    hard_lo, _ = load_scene("random_hard").test_seeds
+    easy_lo, _ = load_scene("random_easy").test_seeds
+    hard = [j for j in suite.jobs() if j.scene == "random_hard"]
+    easy = [j for j in suite.jobs() if j.scene == "random_easy"]
+    assert [j.key for j in hard] == [
+        f"suv/random_hard@{t}/pure_pursuit/{s}" for t in (hard_lo, hard_lo + 1) for s in (0, 1)
+    ]
+    assert {(j.terrain_seed, j.seed) for j in easy} == {
+        (easy_lo + k, s) for k in range(3) for s in range(3)
+    }
+    assert len([j for j in suite.jobs() if j.scene == "random"]) == 1  # random_seeds = 1
+    assert len(suite.jobs()) == 3 + 1 + 4 + 9
+    kwargs = suite.env_kwargs(hard[0])
+    assert kwargs["scene"] == "random_hard" and kwargs["split"] == "test"
+    tiers = suite.as_dict()["procedural"]
+    assert [t["terrain_seeds"] for t in tiers] == [
+        [hard_lo, hard_lo + 1],
+        [easy_lo, easy_lo + 1, easy_lo + 2],
+    ]
+    assert len(suite.select(scenes=["random_easy"])) == 9
+    # the recorded form (terrains listed) parses to the same suite without choosing again
+    again = parse_suite({**BASE, **{k: v for k, v in suite.as_dict().items() if k != "methods"}})
+    assert again.digest() == suite.digest()
+    fewer = parse_suite({**BASE, "procedural": [{"scene": "random_hard", "count": 1}]})
+    other = parse_suite(
+        {**BASE, "procedural": [{"scene": "random_hard", "terrain_seeds": [hard_lo + 5]}]}
+    )
+    assert other.jobs()[-1].key == f"suv/random_hard@{hard_lo + 5}/pure_pursuit/1"
+    assert other.digest() != fewer.digest()  # the terrains are part of the digest
+
+
+@pytest.mark.parametrize(
+    ("tier", "message"),
+    [
+        ({"scene": "scenario_1", "count": 2}, "fixed layout"),
+        ({"scene": "random_hard", "count": 0}, r"count must be an integer in 1\.\.200"),
+        ({"scene": "random_hard", "count": 201}, r"count must be an integer in 1\.\.200"),
+        ({"scene": "random_hard"}, "count must be"),
+        ({"scene": "random_nightmare", "count": 2}, "scene 'random_nightmare'"),
+        ({"scene": "random_hard", "count": 2, "seeds": 3}, r"seeds must be an integer in 1\.\.2"),
+        ({"scene": "random_hard", "count": 2, "solvable": "yes"}, "solvable must be"),
+        ({"scene": "random_hard", "count": 2, "cout": 2}, r"unknown key\(s\) \['cout'\]"),
+        ({"scene": "random_hard", "count": 2, "terrain_seeds": [0, 1]}, "test split"),
+        ({"scene": "random", "count": 2}, "already in the suite"),
+    ],
+)
+def test_bad_procedural_tiers_name_the_problem(tier: dict, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        parse_suite({**BASE, "random_scenes": 1, "procedural": [tier]})
+
+
+def test_compare_and_findings_are_checked_carried_and_not_digested() -> None:
+    from scate_gym.bench.suite import SUITES_DIR
+    from scate_gym.config import load_toml
+
+    for name in ("paper", "quick"):
+        raw = load_toml(SUITES_DIR / f"{name}.toml")
+        plain = {k: v for k, v in raw.items() if k not in ("compare", "findings")}
+        judged = {**plain, "compare": {"reference": "oracle", "alpha": 0.01}, "findings": [RULE]}
+        suite = parse_suite(judged)
+        assert suite.digest() == parse_suite(plain).digest() == load_suite(name).digest()
+        assert suite.as_dict()["findings"] == [RULE]
+        assert suite.as_dict()["compare"] == {"reference": "oracle", "alpha": 0.01}
+    assert "findings" not in parse_suite(BASE).as_dict()
+    with pytest.raises(ValueError, match="alpha must be a number"):
+        parse_suite({**BASE, "compare": {"alpha": 2.0}})
+    with pytest.raises(ValueError, match="unknown key"):
+        parse_suite({**BASE, "compare": {"refrence": "scate"}})
+    with pytest.raises(ValueError, match="findings"):
+        parse_suite({**BASE, "findings": [{**RULE, "tests": [{"metric": "success", "op": "~"}]}]})
+
+
+def test_solvable_tier_asks_solvable_seeds_once_for_every_suite_vehicle(monkeypatch) -> None:
+    import scate_gym.solvable
+
+    calls = []
+
+    def fake(scene, specs, split, n, **kwargs):
+        calls.append((scene, [s.name for s in specs], split, n))
+        return [5_000_003, 5_000_011][:n]
+
+    monkeypatch.setattr(scate_gym.solvable, "solvable_seeds", fake)
+    suite = parse_suite(
+        {
+            **BASE,
+            "vehicles": ["suv", "compact_car"],
+            "procedural": [{"scene": "random_hard", "count": 2, "solvable": True}],
+        }
+    )
+    assert calls == []  # lazy: nothing labelled at parse time
+    jobs = suite.jobs()
+    assert {j.terrain_seed for j in jobs if j.scene == "random_hard"} == {5_000_003, 5_000_011}
+    assert suite.as_dict()["procedural"][0]["terrain_seeds"] == [5_000_003, 5_000_011]
+    suite.digest()
+    assert calls == [("random_hard", ["suv", "compact_car"], "test", 2)]
+
+
+def test_a_manifest_keeps_tiers_and_judging_tables() -> None:
+    from scate_gym.bench.store import suite_from_manifest
+
+    raw = {
+        "name": "tiers",
+        "vehicles": ["suv"],
+        "scenes": ["scenario_1"],
+        "methods": ["pure_pursuit", "scate"],
+        "seeds": 2,
+        "procedural": [{"scene": "random_hard", "count": 2, "seeds": 1}],
+        "compare": {"reference": "scate", "alpha": 0.01},
+        "findings": [
+            {
+                "id": "order",
+                "statement": "s",
+                "kind": "table_order",
+                "table": "t.json",
+                "metric": "auroc_gt",
+                "order": ["scate", "nnpu"],
+            }
+        ],
+    }
+    suite = parse_suite(raw)
+    back = suite_from_manifest({"suite": suite.as_dict()})
+    assert back.digest() == suite.digest()
+    assert back.as_dict()["procedural"] == suite.as_dict()["procedural"]
+    assert back.as_dict()["compare"] == suite.as_dict()["compare"]
+    assert back.as_dict()["findings"] == suite.as_dict()["findings"]
+    # 1 vehicle x 2 methods x (1 scenario x 2 seeds + 2 terrains x 1 seed)
+    assert len(back.jobs()) == 8
