@@ -58,6 +58,18 @@ def _collect_parser() -> argparse.ArgumentParser:
     ap.add_argument("--run-duration-s", type=float, default=60.0, help="sim seconds per run")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--lidar", default="os128", help="LiDAR preset (default os128)")
+    ap.add_argument(
+        "--no-safe-positives",
+        action="store_true",
+        help="every wheel contact is a positive, also those around a chassis strike (the rule "
+        "of datasets made before the safe-positives rule; needed to resume one)",
+    )
+    ap.add_argument(
+        "--unsafe-window-s",
+        type=float,
+        default=1.0,
+        help="contacts this long before and after a chassis strike are not positives (1.0 s)",
+    )
     ap.add_argument("--scan-hz", type=float, default=2.0, help="scans fused per sim second")
     ap.add_argument("--voxel-m", type=float, default=0.1, help="voxel size of the fused map")
     ap.add_argument("--drift-m", type=float, default=0.0,
@@ -104,6 +116,8 @@ def main(argv: list[str] | None = None) -> int:
             terrain_seeds=None if args.terrain_seeds is None else parse_seeds(args.terrain_seeds),
             split=args.split,
             lidar=args.lidar,
+            safe_positives=not args.no_safe_positives,
+            unsafe_window_s=args.unsafe_window_s,
             run=RunConfig(
                 duration_s=args.run_duration_s,
                 scan_hz=args.scan_hz,

@@ -9,6 +9,12 @@ disk (and matching the manifest) is skipped, so an interrupted collection resume
 losing or duplicating work, and the result equals an uninterrupted one. A terrain's tiles are
 built from its runs once they are all on disk, and rebuilt whenever that set of runs changes;
 every tile entry names its ``terrain_seed``.
+
+The labelling rule is part of the config and so of the manifest: ``safe_positives`` (default on)
+leaves the contacts of unsafe steps unlabeled (:func:`~scate_gym.collect.labelling.unsafe_steps`).
+A config with it off reads as configs always did (the two fields left out), so a dataset from
+before the rule reads as ``safe_positives = False`` (:func:`labelling_rule`) and resumes only with
+the rule off: one dataset never mixes rules.
 """
 
 from __future__ import annotations
@@ -30,7 +36,13 @@ from scate_gym.collect.dataset import (
     write_manifest,
     write_tile,
 )
-from scate_gym.collect.labelling import LABEL_FIELDS, label_points, wheel_tracks
+from scate_gym.collect.labelling import (
+    LABEL_FIELDS,
+    MAX_UNSAFE_WINDOW_S,
+    label_points,
+    unsafe_steps,
+    wheel_tracks,
+)
 from scate_gym.collect.mapping import merge_voxel_maps
 from scate_gym.collect.runner import RunConfig, collect_run
 from scate_gym.collect.terrains import (
@@ -48,7 +60,7 @@ from scate_gym.terrain import Terrain, generate, load_scene
 from scate_gym.terrain_spec import SceneSpec
 from scate_gym.vehicle import VehicleSpec, load_vehicle
 
-__all__ = ["CollectConfig", "build_tiles", "collect"]
+__all__ = ["CollectConfig", "build_tiles", "collect", "labelling_rule"]
 
 
 @dataclass(frozen=True)
@@ -70,8 +82,26 @@ class CollectConfig:
     """Terrains of a procedural scene, in collection order; ``None`` for a fixed layout."""
     split: str | None = None
     """The split ``terrain_seeds`` lie in (``train``, ``val``, ``test``); with them only."""
+    safe_positives: bool = True
+    """Contacts of unsafe steps (chassis strike, with ``unsafe_window_s`` around) are not
+    positives."""
+    unsafe_window_s: float = 1.0
+    """Time before and after an unsafe step whose contacts are unsafe too [s], in
+    [0, ``MAX_UNSAFE_WINDOW_S``]; with ``safe_positives`` only."""
 
     def __post_init__(self) -> None:
+        if not isinstance(self.safe_positives, bool):
+            raise ValueError(f"safe_positives must be True or False, got {self.safe_positives!r}")
+        w = self.unsafe_window_s
+        if (
+            isinstance(w, bool)
+            or not isinstance(w, (int, float))
+            or not 0 <= w <= MAX_UNSAFE_WINDOW_S
+        ):
+            raise ValueError(
+                f"unsafe_window_s must be a number in [0, {MAX_UNSAFE_WINDOW_S}] s, got {w!r}"
+            )
+        object.__setattr__(self, "unsafe_window_s", float(w))
         if self.runs < 1:
             raise ValueError(f"runs must be >= 1, got {self.runs}")
         if self.tile_m <= 0 or self.margin_m < 0:
@@ -102,7 +132,19 @@ class CollectConfig:
         d["lidar"] = lidar if isinstance(lidar, (str, dict)) else dataclasses.asdict(lidar)
         if self.terrain_seeds is None:
             del d["terrain_seeds"], d["split"]
+        if not self.safe_positives:
+            del d["safe_positives"], d["unsafe_window_s"]
         return json_clean(d)
+
+
+def labelling_rule(manifest: dict[str, Any]) -> dict[str, Any]:
+    """The positive-labelling rule a dataset was built with: ``{"safe_positives": bool,
+    "unsafe_window_s": float | None}``; a manifest without the fields (collected before the
+    rule, or with it off) reads as ``safe_positives = False``."""
+    config = manifest.get("config", {})
+    if not config.get("safe_positives", False):
+        return {"safe_positives": False, "unsafe_window_s": None}
+    return {"safe_positives": True, "unsafe_window_s": float(config["unsafe_window_s"])}
 
 
 def json_clean(value: Any) -> Any:
@@ -173,10 +215,22 @@ def _check_folder(out: Path, config: CollectConfig) -> dict | None:
     ours, theirs = config.as_json(), manifest.get("config", {})
     if ours != theirs:
         keys = sorted(k for k in set(ours) | set(theirs) if ours.get(k) != theirs.get(k))
+        hint = ""
+        if {"safe_positives", "unsafe_window_s"} & set(keys):
+            rule = labelling_rule(manifest)
+            hint = (
+                f"; its positives were labelled with safe_positives={rule['safe_positives']}"
+                + (
+                    f", unsafe_window_s={rule['unsafe_window_s']}"
+                    if rule["safe_positives"]
+                    else " (a dataset from before the rule reads so)"
+                )
+                + ", and one dataset never mixes labelling rules"
+            )
         raise DatasetError(
             f"{out / 'manifest.json'} was collected with another configuration (differs in "
             f"{keys}: {[theirs.get(k) for k in keys]} there, {[ours.get(k) for k in keys]} "
-            "here); use another --out folder or the same arguments"
+            f"here){hint}; use another --out folder or the same arguments"
         )
     return manifest
 
@@ -353,7 +407,11 @@ def build_tiles(
     voxels = merge_voxel_maps([r.voxels for r in loaded])
     points = voxels.points
     half_width = 0.5 * vehicle.wheel_width_m
-    tracks = wheel_tracks(loaded, spacing_m=0.5 * half_width)
+    unsafe = None
+    if config.safe_positives:
+        hz = config.run.control_hz
+        unsafe = [unsafe_steps(r, hz, config.unsafe_window_s) for r in loaded]
+    tracks = wheel_tracks(loaded, spacing_m=0.5 * half_width, unsafe=unsafe)
     labels = label_points(points, tracks, radius_m=half_width)
     positive = np.any(np.isfinite(labels["force_peak_n"]), axis=1)
     track_xy = np.concatenate([t.xyz[:, :2] for t in tracks]) if tracks else np.zeros((0, 2))

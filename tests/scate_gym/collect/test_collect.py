@@ -35,6 +35,7 @@ def _config(scene: Path, vehicle: str, runs: int = 2, duration_s: float = 40.0) 
         run=RunConfig(duration_s=duration_s),
         tile_m=12.0,
         margin_m=3.0,
+        safe_positives=False,  # every contact: these tests are about the explorer's coverage
     )
 
 
