@@ -27,6 +27,7 @@ __all__ = [
     "ALL_SCENES",
     "PairedComparison",
     "compare_markdown",
+    "comparison_settings",
     "episode_id",
     "mcnemar_exact_p",
     "paired_comparisons",
@@ -239,3 +240,27 @@ def compare_markdown(
             )
         lines.append("")
     return lines
+
+
+def comparison_settings(suite: dict[str, Any]) -> tuple[str, float]:
+    """``(reference, alpha)`` of the paired comparisons: the suite's ``[compare]`` table
+    (``reference``, ``alpha``), default ``("scate", 0.05)``.
+
+    Raises:
+        ValueError: an unknown key, a reference that is no string, alpha outside (0, 1).
+    """
+    table = suite.get("compare") or {}
+    if not isinstance(table, dict):
+        raise ValueError("the suite's compare must be a table: [compare] reference, alpha")
+    unknown = sorted(set(table) - {"reference", "alpha"})
+    if unknown:
+        raise ValueError(
+            f"[compare] has unknown key(s) {unknown}; valid keys are ['alpha', 'reference']"
+        )
+    reference = table.get("reference", "scate")
+    alpha = table.get("alpha", 0.05)
+    if not isinstance(reference, str) or not reference:
+        raise ValueError(f"[compare] reference must be a method name, got {reference!r}")
+    if isinstance(alpha, bool) or not isinstance(alpha, int | float) or not 0.0 < alpha < 1.0:
+        raise ValueError(f"[compare] alpha must be a number in (0, 1), got {alpha!r}")
+    return reference, float(alpha)

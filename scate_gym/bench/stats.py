@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from scate_gym.bench.store import METRIC_FIELDS
+from scate_gym.bench.fields import METRIC_FIELDS
 
 __all__ = ["OUTCOMES", "CellStats", "cell_stats", "wilson_interval"]
 

@@ -540,8 +540,8 @@ def _tiers(raw: Any, where: str, n_seeds: int) -> tuple[ProceduralTier, ...]:
 
 def _judging(raw: dict[str, Any], where: str) -> tuple[dict | None, tuple[dict, ...] | None]:
     """``[compare]`` and ``[[findings]]``, checked by the report's own parsers."""
+    from scate_gym.bench.compare import comparison_settings
     from scate_gym.bench.findings import parse_rules
-    from scate_gym.bench.report import comparison_settings
 
     compare = raw.get("compare")
     if compare is not None:
