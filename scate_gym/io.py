@@ -1,4 +1,5 @@
-"""Atomic file writes: the one helper every stage uses so that nothing half-written is left.
+"""Atomic file writes (the one helper every stage uses so that nothing half-written is left),
+and the cache folder of measured or derived answers (:func:`cache_dir`).
 
 A result is written to a temporary file in the target's folder and renamed onto the target
 (``os.replace``, atomic on POSIX), so an interrupted job leaves either the old file or the new
@@ -15,7 +16,13 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-__all__ = ["atomic_write", "atomic_write_bytes", "atomic_write_json", "atomic_write_text"]
+__all__ = [
+    "atomic_write",
+    "atomic_write_bytes",
+    "atomic_write_json",
+    "atomic_write_text",
+    "cache_dir",
+]
 
 
 def _umask() -> int:
@@ -72,3 +79,13 @@ def atomic_write_text(path: str | Path, text: str, *, fsync: bool = True) -> Pat
 def atomic_write_json(path: str | Path, data: Any, *, indent: int = 2, fsync: bool = True) -> Path:
     """Write ``data`` as JSON (``indent``, a final newline) to ``path`` atomically."""
     return atomic_write_text(path, json.dumps(data, indent=indent) + "\n", fsync=fsync)
+
+
+def cache_dir(sub: str) -> Path:
+    """The folder ``sub`` of scate-gym's cache: under ``$SCATE_GYM_CACHE_DIR`` if set, else
+    ``$XDG_CACHE_HOME/scate_gym`` (default ``~/.cache/scate_gym``). Not created here."""
+    root = os.environ.get("SCATE_GYM_CACHE_DIR")
+    if root is None:
+        xdg = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+        root = str(Path(xdg) / "scate_gym")
+    return Path(root) / sub

@@ -27,7 +27,6 @@ import argparse
 import hashlib
 import json
 import math
-import os
 import sys
 import time
 from dataclasses import asdict, dataclass
@@ -38,6 +37,7 @@ from scipy.ndimage import gaussian_filter
 
 from scate_gym import __version__
 from scate_gym.io import atomic_write_json
+from scate_gym.io import cache_dir as _cache_root
 from scate_gym.provenance import run_header
 from scate_gym.semantics import SemanticClass
 from scate_gym.terrain import _SLOPE_ROUNDING_M, Pose2D, Terrain
@@ -233,13 +233,9 @@ def spec_digest(spec: VehicleSpec) -> str:
 
 
 def cache_dir() -> Path:
-    """Where measured limits are cached: ``$SCATE_GYM_CACHE_DIR`` if set, else
-    ``$XDG_CACHE_HOME/scate_gym`` (default ``~/.cache/scate_gym``), sub-folder ``limits``."""
-    root = os.environ.get("SCATE_GYM_CACHE_DIR")
-    if root is None:
-        xdg = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-        root = str(Path(xdg) / "scate_gym")
-    return Path(root) / "limits"
+    """Where measured limits are cached: :func:`scate_gym.io.cache_dir`'s ``limits``
+    sub-folder."""
+    return _cache_root("limits")
 
 
 def climb_limit_deg(spec: VehicleSpec, *, measure: bool = True) -> float:

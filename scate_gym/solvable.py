@@ -36,14 +36,15 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import os
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
 from scipy.ndimage import distance_transform_edt, label
 
+from scate_gym.ground_truth import Reason, ground_truth, obstacle_mask
 from scate_gym.io import atomic_write_json
+from scate_gym.io import cache_dir as _cache_root
 from scate_gym.terrain import generate
 from scate_gym.terrain_spec import SeedSplit, check_seed, load_scene, scene_path
 from scate_gym.terrain_types import Terrain
@@ -55,7 +56,6 @@ __all__ = [
     "cache_dir",
     "clearance_m",
     "drivable_mask",
-    "label_source",
     "route_exists",
     "solvable_seeds",
 ]
@@ -63,21 +63,10 @@ __all__ = [
 ROUTE_RULE = "route-v2"
 """Version of the route rule; part of the cache key, so a changed rule never reads old answers."""
 
+LABELS = "ground_truth"
+"""What the route runs over (:func:`scate_gym.ground_truth.ground_truth`); part of the cache key."""
+
 _EIGHT = np.ones((3, 3), bool)
-
-
-def _ground_truth() -> Callable[[Terrain, VehicleSpec], object] | None:
-    try:
-        from scate_gym.ground_truth import ground_truth
-    except ImportError:  # pragma: no cover - the module ships with the package
-        return None
-    return ground_truth
-
-
-def label_source() -> str:
-    """``"ground_truth"`` when :mod:`scate_gym.ground_truth` is importable, else
-    ``"obstacle_footprints"`` (every vertex off an obstacle's footprint counts as drivable)."""
-    return "ground_truth" if _ground_truth() is not None else "obstacle_footprints"
 
 
 def clearance_m(spec: VehicleSpec) -> float:
@@ -86,42 +75,12 @@ def clearance_m(spec: VehicleSpec) -> float:
     return 0.5 * spec.track_m + 0.5 * spec.wheel_width_m
 
 
-def _footprints(terrain: Terrain) -> np.ndarray:
-    """(ny, nx) bool: vertices within an obstacle's footprint radius of its centre."""
-    ny, nx = terrain.heights_m.shape
-    cell = terrain.cell_size_m
-    mask = np.zeros((ny, nx), bool)
-    for ob in terrain.obstacles:
-        cx, cy, _ = ob.position_m
-        r = ob.footprint_radius_m
-        j0 = max(0, math.floor((cx - r - terrain.x_min_m) / cell))
-        j1 = min(nx, math.ceil((cx + r - terrain.x_min_m) / cell) + 1)
-        i0 = max(0, math.floor((cy - r - terrain.y_min_m) / cell))
-        i1 = min(ny, math.ceil((cy + r - terrain.y_min_m) / cell) + 1)
-        if j1 <= j0 or i1 <= i0:
-            continue
-        xs = terrain.x_min_m + cell * np.arange(j0, j1)
-        ys = terrain.y_min_m + cell * np.arange(i0, i1)
-        mask[i0:i1, j0:j1] |= np.hypot(xs[None, :] - cx, ys[:, None] - cy) <= r
-    return mask
-
-
 def blocked_mask(terrain: Terrain, spec: VehicleSpec) -> np.ndarray:
     """(ny, nx) bool on ``terrain.heights_m``'s grid: vertices the vehicle's wheels cannot
-    touch for the ground's sake, and obstacle footprints (module docstring, step 1).
-
-    Without :mod:`scate_gym.ground_truth`, the obstacles' footprints only (see
-    :func:`label_source`).
-    """
-    if _ground_truth() is None:  # pragma: no cover - the module ships with the package
-        return _footprints(terrain)
-    from scate_gym.ground_truth import Reason, ground_truth, obstacle_mask
-
+    touch for the ground's sake, and obstacle footprints (module docstring, step 1)."""
     truth = ground_truth(terrain, spec)
     ground = ~truth.traversable & (truth.reason != int(Reason.OBSTACLE))
     lim = truth.limits
-    if lim is None:  # pragma: no cover - ground_truth always sets them
-        return ground | _footprints(terrain)
     return ground | obstacle_mask(terrain, lim.roof_m, 0.5 * lim.tyre_width_m)
 
 
@@ -198,13 +157,9 @@ def route_exists(terrain: Terrain, spec: VehicleSpec, *, blocked: np.ndarray | N
 
 
 def cache_dir() -> Path:
-    """Where :func:`solvable_seeds` caches its answers: ``$SCATE_GYM_CACHE_DIR`` if set, else
-    ``$XDG_CACHE_HOME/scate_gym`` (default ``~/.cache/scate_gym``), sub-folder ``solvable``."""
-    root = os.environ.get("SCATE_GYM_CACHE_DIR")
-    if root is None:
-        xdg = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-        root = str(Path(xdg) / "scate_gym")
-    return Path(root) / "solvable"
+    """Where :func:`solvable_seeds` caches its answers: :func:`scate_gym.io.cache_dir`'s
+    ``solvable`` sub-folder."""
+    return _cache_root("solvable")
 
 
 def _scene_file(scene: str | Path) -> Path:
@@ -221,7 +176,7 @@ def _vehicle_digest(spec: VehicleSpec) -> str:
 
 
 def _cache_path(scene_sha: str, vehicle_sha: str, directory: Path) -> Path:
-    key = hashlib.sha256(f"{ROUTE_RULE}/{label_source()}/{scene_sha}/{vehicle_sha}".encode())
+    key = hashlib.sha256(f"{ROUTE_RULE}/{LABELS}/{scene_sha}/{vehicle_sha}".encode())
     return directory / f"{key.hexdigest()[:24]}.json"
 
 
@@ -252,7 +207,7 @@ def solvable_seeds(
         split: ``"train"`` or ``"test"``.
         n: how many seeds (>= 1).
         cache: folder of the answer cache (default :func:`cache_dir`); one JSON file per scene
-            file content, vehicle physics, :data:`ROUTE_RULE` and :func:`label_source`.
+            file content, vehicle physics and :data:`ROUTE_RULE`.
         on_seed: called with ``(seed, route exists for every vehicle)`` for each seed that
             needed labelling (not for one every answer of which was cached), e.g. for progress.
 
@@ -311,7 +266,7 @@ def solvable_seeds(
                     f,
                     {
                         "rule": ROUTE_RULE,
-                        "labels": label_source(),
+                        "labels": LABELS,
                         "scene": scene_spec.name,
                         "scene_sha256": scene_sha,
                         "vehicle": s.name,

@@ -95,8 +95,9 @@ class ResultsStore:
         if self.out.exists() and not self.out.is_dir():
             raise BenchError(f"--out {self.out} is a file, not a folder")
         self.legacy = False
-        self.older_columns = False
-        """``results.csv`` lacks the recovery columns; they are added (empty for the old rows)
+        self._old_header = False
+        """``results.csv`` has an older header (:data:`LEGACY_RESULT_FIELDS` or
+        :data:`PRE_RECOVERY_RESULT_FIELDS`); it gains the new columns (empty for the old rows)
         when the next row is appended."""
         self.manifest = self._manifest()
         self.rows: dict[str, dict[str, str]] = self._load_rows()
@@ -138,16 +139,14 @@ class ResultsStore:
         reader = csv.DictReader(io.StringIO(text))
         if reader.fieldnames is not None:
             columns = tuple(reader.fieldnames)
-            if columns == LEGACY_RESULT_FIELDS:
-                self.legacy = True
-            elif columns == PRE_RECOVERY_RESULT_FIELDS:
-                self.older_columns = True
-            elif columns != RESULT_FIELDS:
+            if columns not in (RESULT_FIELDS, LEGACY_RESULT_FIELDS, PRE_RECOVERY_RESULT_FIELDS):
                 raise BenchError(
                     f"{self.csv_path} has the columns {reader.fieldnames}, this scate-bench "
                     f"writes {list(RESULT_FIELDS)} (and reads them without "
                     f"{list(DIGEST_FIELDS)}); use another --out folder"
                 )
+            self._old_header = columns != RESULT_FIELDS
+            self.legacy = columns == LEGACY_RESULT_FIELDS
         rows = {}
         for row in reader:
             if None in row or any(v is None for v in row.values()):
@@ -168,7 +167,7 @@ class ResultsStore:
 
     def _rewrite(self) -> None:
         atomic_write_bytes(self.csv_path, _csv_text(self.rows.values()))
-        self.legacy = self.older_columns = False
+        self.legacy = self._old_header = False
 
     def drop(self, keys: Iterable[str]) -> None:
         """Remove rows (``error`` rows to be retried), rewriting ``results.csv`` atomically."""
@@ -182,7 +181,7 @@ class ResultsStore:
     def append(self, row: dict[str, str]) -> None:
         """Append one row (the :data:`RESULT_FIELDS`) and flush it to disk."""
         self.out.mkdir(parents=True, exist_ok=True)
-        if self.legacy or self.older_columns:  # the header gains the new columns (old rows: empty)
+        if self._old_header:  # the header gains the new columns (old rows: empty)
             self._rewrite()
         new = not self.csv_path.exists() or self.csv_path.stat().st_size == 0
         with open(self.csv_path, "a", newline="") as fh:

@@ -168,6 +168,25 @@ def test_old_results_csv_loads_resumes_and_reports_digest_unknown(tmp_path: Path
     assert set(ResultsStore(out, suite).rows) == {"suv/small/scate/0", "suv/small/pure_pursuit/0"}
 
 
+def test_results_csv_without_recovery_columns_gains_them_on_append(tmp_path: Path) -> None:
+    from scate_gym.bench.store import PRE_RECOVERY_RESULT_FIELDS
+
+    suite = suite_of(tmp_path, ["scate", "pure_pursuit"], seeds=1)
+    out = tmp_path / "out"
+    ResultsStore(out, suite).write_manifest()
+    with open(out / "results.csv", "w", newline="") as fh:
+        w = csv.DictWriter(
+            fh, PRE_RECOVERY_RESULT_FIELDS, extrasaction="ignore", lineterminator="\n"
+        )
+        w.writeheader()
+        w.writerow(fake_row("suv/small/scate/0", "scate"))
+    store = ResultsStore(out, suite)
+    assert not store.legacy and store.rows["suv/small/scate/0"]["recovery_stalls"] == ""
+    store.append(fake_row("suv/small/pure_pursuit/0", "pure_pursuit"))
+    lines = (out / "results.csv").read_text().splitlines()
+    assert lines[0] == ",".join(RESULT_FIELDS) and len(lines) == 3
+
+
 @pytest.fixture()
 def shipped_scate(tmp_path: Path, monkeypatch) -> Path:
     """A stand-in ``scate_model`` folder with a shipped suv ScaTE checkpoint."""

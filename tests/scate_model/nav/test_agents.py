@@ -27,15 +27,6 @@ LIDAR = {"channels": 16, "horizontal_resolution": 180, "max_range_m": 25.0}
 MAP = {"size_m": 40.0, "cell_size_m": 0.5, "fill_radius_cells": 1}
 
 
-@pytest.fixture(autouse=True)
-def _one_torch_thread() -> Iterator[None]:
-    """Small tensors: one thread avoids OpenMP spinning on a shared machine."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 @pytest.fixture(scope="module")
 def env() -> Iterator[gym.Env]:
     terrain = make_terrain(size_m=(40.0, 16.0))

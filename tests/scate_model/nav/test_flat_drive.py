@@ -10,7 +10,6 @@ from collections.abc import Iterator
 import gymnasium as gym
 import numpy as np
 import pytest
-import torch
 
 import scate_gym  # noqa: F401 - registers the environments
 from scate_gym.episode import load_agent, run_episode_log
@@ -22,14 +21,6 @@ from tests.conftest import make_terrain
 FAST = {"smppi": {"num_samples": 256}, "perception_every": 4}
 """A quarter of the default samples and half the scans (the network's pass over a scan is most
 of the time): the test asks whether the cost lets the vehicle go, not how well it plans."""
-
-
-@pytest.fixture(autouse=True)
-def _one_torch_thread() -> Iterator[None]:
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
 
 
 @pytest.fixture(scope="module")

@@ -4,7 +4,6 @@ off."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from typing import Any, ClassVar
 
 import numpy as np
@@ -17,14 +16,6 @@ from tests.scate_model.nav.test_costmap import HeightPredictor
 
 FAST = {"smppi": {"num_samples": 64, "horizon": 15}}
 MAP = {"size_m": 30.0, "cell_size_m": 0.5, "fill_radius_cells": 1}
-
-
-@pytest.fixture(autouse=True)
-def _one_torch_thread() -> Iterator[None]:
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
 
 
 class QuantilePredictor(HeightPredictor):

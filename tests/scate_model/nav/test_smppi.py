@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-
 import numpy as np
 import pytest
 import torch
@@ -15,15 +13,6 @@ from scate_model.nav.smppi import SMPPI, SMPPIConfig
 from tests.scate_model.nav.test_costmap import ground_points
 
 SMALL = {"num_samples": 256, "horizon": 25}
-
-
-@pytest.fixture(autouse=True)
-def _one_torch_thread() -> Iterator[None]:
-    """Small tensors: one thread avoids OpenMP spinning on a shared machine."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
 
 
 def _controller(cost, seed: int = 0, dyn: VehicleDynamics | None = None, **cfg) -> SMPPI:
