@@ -74,6 +74,11 @@ def _parser() -> argparse.ArgumentParser:
         default=1,
         help="train up to this many of the --restarts seeds at once, in separate processes (1)",
     )
+    p.add_argument(
+        "--terrains",
+        type=int,
+        help="train on the dataset's first N terrains only (collection order; default: all)",
+    )
     p.add_argument("--device", default="cpu", help="cpu (default) or cuda")
     p.add_argument(
         "--threads",
@@ -109,18 +114,18 @@ class SeedsDied(RuntimeError):
     the other seeds finished."""
 
 
-def _train_seed(task: tuple[str, TrainConfig, Path, str, int]) -> None:
+def _train_seed(task: tuple[str, TrainConfig, Path, str, int, int | None]) -> None:
     """One ``--jobs`` worker process: :func:`_train_run` on ``threads`` torch threads.
 
-    ``task``: ``(data_dir, config, run_dir, device, threads)``.
+    ``task``: ``(data_dir, config, run_dir, device, threads, terrains)``.
     """
     import torch
 
     from scate_model.learn.data import TrainingData
 
-    data_dir, config, run_dir, device, threads = task
+    data_dir, config, run_dir, device, threads, terrains = task
     torch.set_num_threads(threads)
-    data = TrainingData(data_dir, config.regression_target)
+    data = TrainingData(data_dir, config.regression_target, terrains)
     _train_run(config, data, run_dir, device, progress=False)
 
 
@@ -143,7 +148,14 @@ def _train_in_processes(
     seeds = list(range(config.seed, config.seed + args.restarts))
     print(f"  seeds {seeds} in {jobs} processes of {per_job} thread(s)")
     tasks = [
-        (args.data, config.replace(seed=s), _run_dir(work, args.restarts, s), args.device, per_job)
+        (
+            args.data,
+            config.replace(seed=s),
+            _run_dir(work, args.restarts, s),
+            args.device,
+            per_job,
+            args.terrains,
+        )
         for s in seeds
     ]
     errors: dict[int, BaseException] = {}
@@ -198,7 +210,7 @@ def _train_into(args: argparse.Namespace, out: Path, work: Path) -> int:
     try:
         overrides = {"method": args.method, "steps": args.steps, "seed": args.seed}
         config = load_train_config(args.config or args.method, **overrides)
-        data = TrainingData(args.data, config.regression_target)
+        data = TrainingData(args.data, config.regression_target, args.terrains)
         check_trainable(data.manifest, args.data)
     except (ValueError, FileNotFoundError, DatasetError, DataError) as exc:
         print(f"scate-train: {exc}", file=sys.stderr)
@@ -211,7 +223,8 @@ def _train_into(args: argparse.Namespace, out: Path, work: Path) -> int:
         return 2
     print(
         f"{config.method} on {data.vehicle_name}: {data.num_points} points, "
-        f"{data.num_positive} positive, {len(data.tiles)} tiles; run folder {work}"
+        f"{data.num_positive} positive, {len(data.tiles)} tiles of "
+        f"{len(data.terrain_seeds)} terrain(s); run folder {work}"
     )
     start = time.perf_counter()
     runs = []

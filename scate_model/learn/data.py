@@ -91,17 +91,39 @@ class TrainingData:
     Args:
         folder: a finished ``scate-collect`` dataset.
         regression_target: ``"force_peak_n"`` or ``"force_mean_n"``.
+        terrains: load the tiles of the dataset's first ``terrains`` terrains only (in
+            collection order; how Table I grows with the training terrains), ``None``: all.
 
     Raises:
-        DataError: no positives, a positive without any finite label, non-finite points or an
-            infinite label (the tile is named).
+        DataError: ``terrains`` outside 1 to the dataset's terrain count; no positives, a
+            positive without any finite label, non-finite points or an infinite label (the
+            tile is named).
         scate_gym.collect.dataset.DatasetError: not a dataset, unfinished or corrupt.
     """
 
-    def __init__(self, folder: str | Path, regression_target: str = "force_peak_n") -> None:
+    def __init__(
+        self,
+        folder: str | Path,
+        regression_target: str = "force_peak_n",
+        terrains: int | None = None,
+    ) -> None:
         self.dataset = PUDataset(folder)
         self.folder = Path(folder)
         self.manifest: dict[str, Any] = self.dataset.manifest
+        # a dataset not made by scate-collect may record no scene: one unnamed terrain
+        seeds = self.dataset.terrain_seeds if "scene" in self.manifest else []
+        if terrains is not None and not 1 <= terrains <= len(seeds):
+            raise DataError(
+                f"terrains={terrains}: dataset {self.folder} holds {len(seeds)} terrain(s) "
+                f"(seeds {seeds[:8]}{'...' if len(seeds) > 8 else ''}); give 1 to {len(seeds)}"
+            )
+        self.terrains: int | None = terrains
+        """How many of the dataset's terrains are used (the first, in collection order), or
+        ``None``: all."""
+        self.terrain_seeds: list[int] = seeds if terrains is None else seeds[:terrains]
+        """The terrain seeds of the tiles loaded."""
+        self.tile_index: list[int] = []
+        """Per loaded tile, its index in the dataset (``self.dataset.tiles``)."""
         vehicle = self.manifest["vehicle"]
         self.vehicle_name: str = vehicle["name"]
         self.num_wheels = self.dataset.num_wheels
@@ -110,7 +132,10 @@ class TrainingData:
         self.voxel_m = float(self.manifest["config"]["run"]["voxel_m"])
         self.regression_target = regression_target
         self.tiles: list[_Tile] = []
+        keep = set(self.terrain_seeds)
         for i, entry in enumerate(self.dataset.tiles):
+            if terrains is not None and self.dataset.tile_terrain_seed(i) not in keep:
+                continue
             arrays = self.dataset.load_tile(i)
             tile = _Tile(
                 points=arrays["points"],
@@ -123,6 +148,7 @@ class TrainingData:
             )
             self._check(tile, entry["file"])
             self.tiles.append(tile)
+            self.tile_index.append(i)
         weights = np.array([len(t.track_xy) for t in self.tiles], dtype=np.float64)
         if weights.sum() == 0 or not any(t.positive.any() for t in self.tiles):
             raise DataError(
@@ -175,7 +201,8 @@ class TrainingData:
                 largest = max(driven, key=lambda i: len(self.tiles[i].points))
                 raise DataError(
                     f"no tile with a driven path has crop_points={crop_points} points: the "
-                    f"largest of those, {self.dataset.tiles[largest]['file']}, has "
+                    f"largest of those, "
+                    f"{self.dataset.tiles[self.tile_index[largest]]['file']}, has "
                     f"{len(self.tiles[largest].points)}"
                 )
             weights = weights / weights.sum()

@@ -272,7 +272,7 @@ def pu_auc(predictor: Predictor, train_data: TrainingData, tiles: int = 8) -> di
         raise ValueError(f"tiles must be >= 1, got {tiles}")
     scores, positive, semantic = [], [], []
     for i in sample_tiles(train_data, predictor.min_points, tiles):
-        core = train_data.dataset.load_tile(i)["core"]
+        core = train_data.dataset.load_tile(train_data.tile_index[i])["core"]
         scores.append(_tile_scores(predictor, train_data, i)[core])
         positive.append(train_data.tiles[i].positive[core])
         semantic.append(train_data.tiles[i].semantic[core])

@@ -401,7 +401,7 @@ def evaluate(
     for i in range(len(data.tiles)):
         bar.update(1)
         tile = data.tiles[i]
-        core = data.dataset.load_tile(i)["core"]
+        core = data.dataset.load_tile(data.tile_index[i])["core"]
         if core.sum() == 0 or len(tile.points) < predictor.min_points:
             continue
         feats = predictor.features(tile.points - tile.points.mean(axis=0))
@@ -410,7 +410,10 @@ def evaluate(
         sem.append(tile.semantic[core])
         score.append(s[core])
         seeds.append(
-            np.full(int(core.sum()), data.dataset.tile_terrain_seed(i) if has_scene else -1)
+            np.full(
+                int(core.sum()),
+                data.dataset.tile_terrain_seed(data.tile_index[i]) if has_scene else -1,
+            )
         )
         fc = feats[torch.from_numpy(core)]
         n = len(fc)

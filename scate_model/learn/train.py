@@ -378,6 +378,18 @@ def calibrate_radius(
     return float(r2)
 
 
+def dataset_record(data: TrainingData) -> dict[str, Any]:
+    """The checkpoint's record of its training data: the folder, the manifest's hash and,
+    where only the first ``terrains`` terrains were used, their seeds."""
+    record: dict[str, Any] = {
+        "folder": str(data.folder),
+        "manifest_sha256": manifest_hash(data.manifest),
+    }
+    if data.terrains is not None:
+        record["terrain_seeds"] = list(data.terrain_seeds)
+    return record
+
+
 def _meta(data: TrainingData, step: int, header: dict[str, Any]) -> dict[str, Any]:
     """A checkpoint's metadata: the run ``header`` (:func:`~scate_gym.provenance.run_header`),
     the dataset it was trained on and the normalisation constants."""
@@ -385,7 +397,7 @@ def _meta(data: TrainingData, step: int, header: dict[str, Any]) -> dict[str, An
         **header,
         "vehicle": data.manifest["vehicle"],
         "scene": data.manifest["config"]["scene"],
-        "dataset": {"folder": str(data.folder), "manifest_sha256": manifest_hash(data.manifest)},
+        "dataset": dataset_record(data),
         "dataset_schema_version": data.manifest["schema_version"],
         "num_wheels": data.num_wheels,
         "static_wheel_load_n": data.static_wheel_load_n,
@@ -493,7 +505,14 @@ def train(
         clusters = ClusterLabels(data, config.model.relabel_every)
     if out is not None and (out / "last.pt").exists():
         last = load_checkpoint(out / "last.pt")
-        if last.config != config or last.meta["dataset"]["manifest_sha256"] != data_hash:
+        if (
+            last.config != config
+            or last.meta["dataset"]["manifest_sha256"] != data_hash
+            or (
+                last.meta["dataset"].get("terrain_seeds")
+                != dataset_record(data).get("terrain_seeds")
+            )
+        ):
             raise CheckpointError(
                 f"{out / 'last.pt'} belongs to another run (config or dataset differ); choose "
                 "another --out or delete that folder"

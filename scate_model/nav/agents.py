@@ -27,8 +27,9 @@ relax the map threshold, back off, widen the search; ``recovery=`` settings, on 
 ``agent.recovery`` counts what it did in the episode.
 
 Perception runs every ``perception_every`` control steps (default 2: 5 Hz at the env's 10 Hz
-control), control every step. All randomness comes from one ``torch.Generator`` seeded by
-``seed`` at every ``reset()``: same seed, same actions, bitwise.
+control; the :class:`SMPPIAgent` 5, 2 Hz, on a local map fused from its last 8 scans,
+:mod:`scate_model.nav.fusion`), control every step. All randomness comes from one
+``torch.Generator`` seeded by ``seed`` at every ``reset()``: same seed, same actions, bitwise.
 """
 
 from __future__ import annotations
@@ -59,10 +60,18 @@ from scate_model.nav.costs import (
     get_profile,
 )
 from scate_model.nav.dynamics import VehicleDynamics, state_from_info
+from scate_model.nav.fusion import FusionConfig, ScanFusion
 from scate_model.nav.recovery import Recovery, RecoveryConfig
 from scate_model.nav.smppi import SMPPI, SMPPIConfig
 
-__all__ = ["DEFAULT_CONTACT_SHARE", "GeometricAgent", "OracleAgent", "SMPPIAgent", "load_predictor"]
+__all__ = [
+    "DEFAULT_CONTACT_SHARE",
+    "FUSED_PERCEPTION_EVERY",
+    "GeometricAgent",
+    "OracleAgent",
+    "SMPPIAgent",
+    "load_predictor",
+]
 
 _REAR_SKIP_M = 0.5
 """A back-off's path is checked from this far behind the vehicle [m]."""
@@ -94,6 +103,11 @@ def load_predictor(checkpoint: str | Path, vehicle: str) -> TraversabilityPredic
         )
     return predictor
 
+
+FUSED_PERCEPTION_EVERY = 5
+"""The :class:`SMPPIAgent`'s control steps between map updates: 2 Hz at the env's 10 Hz, the
+rate ``scate-collect`` fuses its training maps at; each update encodes the fused local map
+(:mod:`scate_model.nav.fusion`), which costs about three single scans."""
 
 DEFAULT_CONTACT_SHARE = 0.99
 """The ``contact_share`` an :class:`SMPPIAgent` calibrates its threshold on by default: a cell
@@ -362,7 +376,6 @@ class SMPPIAgent(_MapAgent):
         seed: seed of the controller's generator (re-applied at every ``reset``).
         smppi, costmap, cost: :class:`SMPPIConfig`, :class:`CostMapConfig`,
             :class:`NavCostConfig` or mappings of their fields.
-        perception_every: control steps between cost-map updates.
         contact_share: calibrate the cost map's ``traversable_threshold`` on the vehicle's own
             wheel contacts instead of the classifier's 0.5: a cell is traversable where its
             score is at least that of this share (in (0, 1)) of the training positives, read
@@ -371,6 +384,12 @@ class SMPPIAgent(_MapAgent):
             where the predictor has stored quantiles and ``costmap`` sets no threshold, else
             the costmap config's threshold; ``None``: always the config's threshold (0.5
             unless set, the paper's).
+        fusion: :class:`~scate_model.nav.fusion.FusionConfig` or a mapping of its fields: the
+            predictor reads a local map of the latest scans (default 8 scans within 24 m),
+            the density it was trained on; ``{"scans": 1}``: each scan alone.
+        perception_every: control steps between cost-map updates (default
+            :data:`FUSED_PERCEPTION_EVERY`, 5: 2 Hz, the rate the collection fuses scans at;
+            the other agents' default is 2).
 
     Raises:
         ValueError: neither or both of ``checkpoint`` and ``predictor``; a predictor (or
@@ -389,6 +408,8 @@ class SMPPIAgent(_MapAgent):
         *,
         predictor: TraversabilityPredictor | None = None,
         contact_share: float | Literal["auto"] | None = "auto",
+        fusion: FusionConfig | dict | None = None,
+        perception_every: int = FUSED_PERCEPTION_EVERY,
         **kwargs: Any,
     ) -> None:
         spec = load_vehicle(vehicle) if isinstance(vehicle, str) else vehicle
@@ -423,7 +444,17 @@ class SMPPIAgent(_MapAgent):
             kwargs["costmap"] = _calibrated_costmap(predictor, contact_share, kwargs.get("costmap"))
         self.skipped_scans = 0
         """Scans the network could not process (too few points), map left unchanged."""
-        super().__init__(spec, policy, feature_dim=int(predictor.feature_dim), **kwargs)
+        if isinstance(fusion, dict):
+            fusion = from_dict(FusionConfig, fusion, where="fusion")
+        self.fusion = ScanFusion(fusion)
+        """The local map of the latest scans fed to the predictor (:mod:`~.fusion`)."""
+        super().__init__(
+            spec,
+            policy,
+            feature_dim=int(predictor.feature_dim),
+            perception_every=perception_every,
+            **kwargs,
+        )
 
     @classmethod
     def for_vehicle(
@@ -450,6 +481,11 @@ class SMPPIAgent(_MapAgent):
         if checkpoint is None and kwargs.get("predictor") is None:
             checkpoint = require_checkpoint(spec.name, model)
         return cls(spec, checkpoint, policy, **kwargs)
+
+    def reset(self) -> None:
+        """As :meth:`_MapAgent.reset`, and forget the fused scans."""
+        super().reset()
+        self.fusion.reset()
 
     def _relax_levels(self) -> list[float]:
         """The scores that :attr:`RecoveryConfig.relax_shares` of the vehicle's training
@@ -478,7 +514,7 @@ class SMPPIAgent(_MapAgent):
         from scate_model.learn.predictor import PredictionError
 
         try:
-            self.costmap.integrate(self.predictor, pts)
+            self.costmap.integrate(self.predictor, self.fusion.add(pts, xy))
         except PredictionError:
             # a scan too sparse for the network (e.g. pointing at the sky after a jump): keep
             # the map as it was; the planner goes on with what it has seen

@@ -268,6 +268,25 @@ def test_training_reads_a_dataset_of_several_terrains(random_dataset: Path) -> N
     assert {data.dataset.tile_terrain_seed(i) for i in drawn} == {100, 101}
 
 
+def test_training_on_the_first_terrains_loads_their_tiles_only(random_dataset: Path) -> None:
+    """``TrainingData(terrains=N)`` (``scate-train --terrains N``): the growth curve's data."""
+    from scate_model.learn.data import DataError
+    from scate_model.learn.train import dataset_record
+
+    full = TrainingData(random_dataset)
+    first = TrainingData(random_dataset, terrains=1)
+    assert first.terrain_seeds == [100] and full.terrain_seeds == [100, 101]
+    ds = first.dataset
+    assert {ds.tile_terrain_seed(i) for i in first.tile_index} == {100}
+    assert 0 < len(first.tiles) < len(full.tiles)
+    for tile, i in zip(first.tiles, first.tile_index, strict=True):
+        np.testing.assert_array_equal(tile.points, full.tiles[full.tile_index.index(i)].points)
+    assert dataset_record(first)["terrain_seeds"] == [100]
+    assert "terrain_seeds" not in dataset_record(full)
+    with pytest.raises(DataError, match=r"terrains=3: .* holds 2 terrain\(s\).*give 1 to 2"):
+        TrainingData(random_dataset, terrains=3)
+
+
 @dataclasses.dataclass(frozen=True)
 class _Config:
     seed: int = 0
