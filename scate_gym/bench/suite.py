@@ -282,15 +282,17 @@ class Suite:
         return out
 
     def jobs(self) -> list[Job]:
-        """Every episode, vehicle-major then scene (fixed, ``random``, tiers), method, seed."""
+        """Every episode, scene-major (fixed scenes, ``random`` terrains, tiers), then
+        vehicle, method, seed: a run stopped partway (the runner goes in this order) holds
+        every vehicle and method on the scenes and terrains it reached."""
         scenes: list[tuple[str, int | None, tuple[int, ...]]] = [
             (s, None, self.seeds) for s in self.scenes
         ]
         scenes += self._procedural_scenes()
         return [
             Job(v, s, t, m, seed)
-            for v in self.vehicles
             for s, t, episodes in scenes
+            for v in self.vehicles
             for m in self.methods
             for seed in episodes
         ]

@@ -118,6 +118,32 @@ def test_random_seeds_run_fewer_seeds_per_terrain_and_keep_old_digests() -> None
     assert len(one.select(scenes=["random"], seeds=3)) == 2
 
 
+def test_jobs_go_scene_by_scene_so_a_partial_run_is_balanced() -> None:
+    suite = parse_suite(
+        {
+            "name": "order",
+            "vehicles": ["compact_car", "suv"],
+            "scenes": ["scenario_1"],
+            "methods": ["pure_pursuit", "oracle"],
+            "seeds": 1,
+            "random_scenes": 3,
+        }
+    )
+    keys = [j.key for j in suite.jobs()]
+    assert keys[:4] == [
+        "compact_car/scenario_1/pure_pursuit/0",
+        "compact_car/scenario_1/oracle/0",
+        "suv/scenario_1/pure_pursuit/0",
+        "suv/scenario_1/oracle/0",
+    ]
+    # the first two random terrains are done for every vehicle and method before the third
+    first = suite.jobs()[4:12]
+    assert {j.terrain_seed for j in first} == {1000000, 1000001}
+    assert {(j.vehicle, j.method) for j in first if j.terrain_seed == 1000001} == {
+        (v, m) for v in ("compact_car", "suv") for m in ("pure_pursuit", "oracle")
+    }
+
+
 def test_scene_file_paths_get_their_stem_as_name(tmp_path: Path) -> None:
     from tests.scate_gym.bench.helpers import SMALL_SCENE
 
