@@ -31,7 +31,9 @@ reports each controller's largest sampled step ``|u_t - u_{t-1}|`` over its boun
 (``rate_max * dt``; <= 1 means the derivative bound holds) and our time split (sample,
 rollout, cost, of which the head).
 
-``loop``: ``SMPPIAgent`` (the same predictor, perception every 2nd step) driving the env
+``loop``: ``SMPPIAgent`` (the same predictor, its default perception: every 5th step, on the
+fused map of its last 8 scans; ``planner.json`` was measured when it was every 2nd step on
+single scans) driving the env
 with the chosen LiDAR: agent time per step (perception steps and control-only steps apart) and
 the env step time, giving the perception-plus-control rate (agent only) and the whole loop rate
 (agent + simulation).
