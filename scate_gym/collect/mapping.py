@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["PoseDrift", "VoxelMap", "merge_voxel_maps"]
+__all__ = ["PoseDrift", "VoxelMap", "merge_voxel_maps", "voxel_downsample", "voxel_keys"]
 
 _BITS = 21
 _OFFSET = 1 << (_BITS - 1)
@@ -28,6 +28,20 @@ def voxel_keys(points: np.ndarray, voxel_m: float) -> np.ndarray:
     """Packed int64 voxel index of each point (N, 3) [m]; valid within +-2^20 voxels."""
     idx = np.floor(points / voxel_m).astype(np.int64) + _OFFSET
     return (idx[:, 0] << (2 * _BITS)) | (idx[:, 1] << _BITS) | idx[:, 2]
+
+
+def voxel_downsample(points: np.ndarray, voxel_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Mean point per occupied voxel of side ``voxel_m`` [m] (the voxels of
+    :func:`voxel_keys`, those of the fused training map).
+
+    Returns:
+        (M, 3) float32 voxel centroids [m] and (N,) int64 index of each input point's voxel.
+    """
+    keys = voxel_keys(points, voxel_m)
+    _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
+    sums = np.zeros((len(counts), 3), dtype=np.float64)
+    np.add.at(sums, inverse, points)
+    return (sums / counts[:, None]).astype(np.float32), inverse
 
 
 @dataclass

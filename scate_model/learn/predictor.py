@@ -15,31 +15,18 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from scate_gym.collect.mapping import voxel_keys
+from scate_gym.collect.mapping import voxel_downsample
 from scate_model.learn.checkpoint import Checkpoint, load_checkpoint
 from scate_model.learn.model import ScaTENet
 from scate_model.learn.neighbours import collate, levels_for
 from scate_model.learn.protocol import TraversabilityPredictor
 from scate_model.learn.randlanet import Levels
 
-__all__ = ["PredictionError", "Predictor", "TraversabilityPredictor"]
+__all__ = ["PredictionError", "Predictor", "TraversabilityPredictor", "voxel_downsample"]
 
 
 class PredictionError(ValueError):
     """The model was given a cloud it cannot process, or produced non-finite values."""
-
-
-def voxel_downsample(points: np.ndarray, voxel_m: float) -> tuple[np.ndarray, np.ndarray]:
-    """Mean point per occupied voxel.
-
-    Returns:
-        (M, 3) float32 voxel centroids [m] and (N,) int64 index of each input point's voxel.
-    """
-    keys = voxel_keys(points, voxel_m)  # the same voxels as the fused training map
-    _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
-    sums = np.zeros((len(counts), 3), dtype=np.float64)
-    np.add.at(sums, inverse, points)
-    return (sums / counts[:, None]).astype(np.float32), inverse
 
 
 class Predictor:

@@ -22,7 +22,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from scate_gym.collect.mapping import voxel_keys
+from scate_gym.collect.mapping import voxel_downsample
 from scate_gym.config import Bound, at_least, check_bounds, positive
 
 __all__ = ["FusionConfig", "ScanFusion", "thin"]
@@ -59,11 +59,7 @@ def thin(points: np.ndarray, voxel_m: float) -> np.ndarray:
     pts = np.asarray(points, dtype=np.float64)
     if len(pts) == 0:
         return np.zeros((0, 3), np.float32)
-    keys = voxel_keys(pts, voxel_m)
-    _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
-    sums = np.zeros((len(counts), 3), dtype=np.float64)
-    np.add.at(sums, inverse, pts)
-    return (sums / counts[:, None]).astype(np.float32)
+    return voxel_downsample(pts, voxel_m)[0]
 
 
 class ScanFusion:
