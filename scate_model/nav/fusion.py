@@ -3,13 +3,13 @@
 The traversability model learns from maps fused over many scans (``scate-collect`` fuses an
 os128 at 2 Hz into 0.1 m voxels); one scan of the benchmark's sparser hdl32 has the density of
 none of them: its far rings lie metres apart, and a network that reads the geometry of each
-point's neighbours sees another terrain there (on ``scenario_1`` the 6x6's map rejected 42-64 %
-of the mound points from one hdl32 scan, 20 % from nine fused scans, 5 % from fused os128 scans;
-``docs/navigation.md``). A navigator with a predictor therefore feeds it a local map: the
-points of the last :attr:`FusionConfig.scans` scans, world frame (the env's pose, as the
-collection uses), each scan thinned to :attr:`FusionConfig.voxel_m` voxels on arrival, and the
-whole cropped to :attr:`FusionConfig.radius_m` around the vehicle. ``scans = 1`` is a single
-scan (no fusion).
+point's neighbours sees another terrain there (on ``scenario_1`` the shipped 6x6 map blocked
+64 % of the mound points of one hdl32 scan after 3 s of driving, 32 % of the fused map of 8;
+``benchmarks/results/perf/fusion.json``, ``docs/navigation.md``). A navigator with a
+predictor therefore feeds it a local map: the points of the last :attr:`FusionConfig.scans`
+scans, world frame (the env's pose, as the collection uses), each scan thinned to
+:attr:`FusionConfig.voxel_m` voxels on arrival, and the whole cropped to
+:attr:`FusionConfig.radius_m` around the vehicle. ``scans = 1`` is a single scan (no fusion).
 
 Shapes and units: points ``(N, 3)`` float32, world frame [m].
 """
