@@ -18,7 +18,7 @@ import numbers
 import tomllib
 import types
 import typing
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -29,6 +29,7 @@ __all__ = [
     "at_least",
     "between",
     "check_bounds",
+    "check_keys",
     "finite",
     "from_dict",
     "load_toml",
@@ -106,6 +107,18 @@ def _convert(value: Any, tp: Any, where: str) -> Any:
     return value
 
 
+def check_keys(data: Mapping[str, Any], valid: Iterable[str], where: str) -> None:
+    """Reject keys of ``data`` outside ``valid``.
+
+    Raises:
+        ValueError: ``"{where}: unknown key(s) [...]; valid keys are [...]"``.
+    """
+    valid = set(valid)
+    unknown = sorted(set(data) - valid)
+    if unknown:
+        raise ValueError(f"{where}: unknown key(s) {unknown}; valid keys are {sorted(valid)}")
+
+
 def from_dict(cls: type[T], data: Mapping[str, Any], *, where: str | None = None) -> T:
     """Build the frozen dataclass ``cls`` from ``data``, rejecting unknown or mistyped keys.
 
@@ -120,9 +133,7 @@ def from_dict(cls: type[T], data: Mapping[str, Any], *, where: str | None = None
     """
     where = where or cls.__name__
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
-    unknown = sorted(set(data) - set(fields))
-    if unknown:
-        raise ValueError(f"{where}: unknown key(s) {unknown}; valid keys are {sorted(fields)}")
+    check_keys(data, fields, where)
     hints = typing.get_type_hints(cls)
     kwargs = {}
     for name, field in fields.items():

@@ -64,7 +64,7 @@ def measure(
     finally:
         env.close()
     for r in rows:
-        single = next(x for x in rows if x["step"] == r["step"] and x["scans"] == min(scans))
+        single = next(x for x in rows if x["step"] == r["step"] and x["scans"] == scans[0])
         r["encode_over_single"] = r["encode_s"] / single["encode_s"]
     return {"checkpoint": str(ckpt), "checkpoint_sha256": sha256_file(ckpt),
             "threshold": threshold, "rows": rows}  # fmt: skip

@@ -23,6 +23,8 @@ from typing import Any
 
 from scipy.stats import binomtest
 
+from scate_gym.config import check_keys
+
 __all__ = [
     "ALL_SCENES",
     "PairedComparison",
@@ -252,11 +254,7 @@ def comparison_settings(suite: dict[str, Any]) -> tuple[str, float]:
     table = suite.get("compare") or {}
     if not isinstance(table, dict):
         raise ValueError("the suite's compare must be a table: [compare] reference, alpha")
-    unknown = sorted(set(table) - {"reference", "alpha"})
-    if unknown:
-        raise ValueError(
-            f"[compare] has unknown key(s) {unknown}; valid keys are ['alpha', 'reference']"
-        )
+    check_keys(table, ("reference", "alpha"), "[compare]")
     reference = table.get("reference", "scate")
     alpha = table.get("alpha", 0.05)
     if not isinstance(reference, str) or not reference:

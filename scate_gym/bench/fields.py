@@ -48,20 +48,6 @@ RECOVERY_METRIC_FIELDS = (
 DIGEST_FIELDS = ("checkpoint_sha256", "policy_sha256")
 """Hex sha256 of the checkpoint (``.pt``) and of the RL policy file (``policy.zip``) the
 episode's agent read; empty for an agent that reads none (or did not build)."""
-RESULT_FIELDS: tuple[str, ...] = (
-    *JOB_FIELDS,
-    *METRIC_FIELDS,
-    *DIGEST_FIELDS,
-    "error",
-    "wall_s",
-    *RECOVERY_METRIC_FIELDS,
-)
-"""Columns of ``results.csv``: the job, :class:`scate_gym.metrics.EpisodeMetrics`, the
-fraction of the path over BUMP cells (:func:`scate_gym.metrics.bump_fraction`), the digests of
-the files the agent read (:data:`DIGEST_FIELDS`), the error message of an ``error`` row, the
-episode's wall time [s] and the recovery counts (:data:`RECOVERY_METRIC_FIELDS`)."""
-LEGACY_RESULT_FIELDS: tuple[str, ...] = (*JOB_FIELDS, *METRIC_FIELDS, "error", "wall_s")
-"""Columns of a ``results.csv`` without digests (still read; its rows' digests are unknown)."""
 PRE_RECOVERY_RESULT_FIELDS: tuple[str, ...] = (
     *JOB_FIELDS,
     *METRIC_FIELDS,
@@ -71,3 +57,10 @@ PRE_RECOVERY_RESULT_FIELDS: tuple[str, ...] = (
 )
 """Columns of a ``results.csv`` without the recovery counts (still read; its rows' counts are
 empty, i.e. unknown)."""
+RESULT_FIELDS: tuple[str, ...] = (*PRE_RECOVERY_RESULT_FIELDS, *RECOVERY_METRIC_FIELDS)
+"""Columns of ``results.csv``: the job, :class:`scate_gym.metrics.EpisodeMetrics`, the
+fraction of the path over BUMP cells (:func:`scate_gym.metrics.bump_fraction`), the digests of
+the files the agent read (:data:`DIGEST_FIELDS`), the error message of an ``error`` row, the
+episode's wall time [s] and the recovery counts (:data:`RECOVERY_METRIC_FIELDS`)."""
+LEGACY_RESULT_FIELDS: tuple[str, ...] = (*JOB_FIELDS, *METRIC_FIELDS, "error", "wall_s")
+"""Columns of a ``results.csv`` without digests (still read; its rows' digests are unknown)."""

@@ -59,6 +59,7 @@ from pathlib import Path
 from typing import Any
 
 from scate_gym.bench.stats import CellStats
+from scate_gym.config import check_keys
 
 __all__ = [
     "DEFAULT_RULES",
@@ -196,12 +197,6 @@ class FindingResult:
         return f"{text}. Rule: {self.rule_text}. {word}"
 
 
-def _check_keys(rule: Mapping[str, Any], valid: set[str], where: str) -> None:
-    unknown = sorted(set(rule) - valid)
-    if unknown:
-        raise ValueError(f"{where} has unknown key(s) {unknown}; valid keys are {sorted(valid)}")
-
-
 def _choice(rule: Mapping[str, Any], key: str, valid: Sequence[str], where: str) -> str:
     value = rule.get(key, valid[0])
     if value not in valid:
@@ -233,7 +228,7 @@ def parse_rules(raw: Sequence[Mapping[str, Any]] | None, where: str = "findings"
         ids.add(rule["id"])
         kind = _choice(rule, "kind", ("compare", "table_order"), w)
         if kind == "table_order":
-            _check_keys(rule, _TABLE_KEYS, w)
+            check_keys(rule, _TABLE_KEYS, w)
             order = rule.get("order")
             if not (
                 isinstance(order, list)
@@ -245,7 +240,7 @@ def parse_rules(raw: Sequence[Mapping[str, Any]] | None, where: str = "findings"
                 raise ValueError(f"{w}: metric must be a figure name of the Table I JSON")
             out.append({"kind": kind, "higher": True, "table": None, **rule})
             continue
-        _check_keys(rule, _COMPARE_KEYS, w)
+        check_keys(rule, _COMPARE_KEYS, w)
         scenes = rule.get("scenes")
         if not (isinstance(scenes, list) and scenes and all(isinstance(s, str) for s in scenes)):
             raise ValueError(f"{w}: scenes must be a non-empty list of scene names")
@@ -254,7 +249,7 @@ def parse_rules(raw: Sequence[Mapping[str, Any]] | None, where: str = "findings"
             cell = rule.get(side)
             if not isinstance(cell, Mapping) or not isinstance(cell.get("method"), str):
                 raise ValueError(f"{w}: {side} must be a table with a method (and a vehicle)")
-            _check_keys(cell, {"method", "vehicle"}, f"{w}.{side}")
+            check_keys(cell, {"method", "vehicle"}, f"{w}.{side}")
             if "vehicle" not in cell and per != "vehicle":
                 raise ValueError(f"{w}: {side}.vehicle is required unless per = 'vehicle'")
         tests = rule.get("tests")
@@ -265,7 +260,7 @@ def parse_rules(raw: Sequence[Mapping[str, Any]] | None, where: str = "findings"
             tw = f"{w}.tests[{j}]"
             if not isinstance(t, Mapping):
                 raise ValueError(f"{tw} must be a table")
-            _check_keys(t, _TEST_KEYS, tw)
+            check_keys(t, _TEST_KEYS, tw)
             if not isinstance(t.get("metric"), str):
                 raise ValueError(f"{tw}: metric must be a name")
             op = _choice(t, "op", tuple(_OPS), tw)

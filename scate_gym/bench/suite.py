@@ -71,7 +71,7 @@ from math import inf
 from pathlib import Path
 from typing import Any, ClassVar
 
-from scate_gym.config import Bound, at_least, check_bounds, load_toml
+from scate_gym.config import Bound, at_least, check_bounds, check_keys, load_toml
 from scate_gym.env import EnvConfig
 from scate_gym.methods import COST_PROFILES, METHODS, MethodSpec
 from scate_gym.terrain_spec import load_scene
@@ -484,9 +484,7 @@ def _tier(table: Any, where: str, n_seeds: int) -> ProceduralTier:
     """One ``[[procedural]]`` table, checked (``where`` names it)."""
     if not isinstance(table, dict):
         raise ValueError(f"{where} must be a table with scene and count")
-    unknown = sorted(set(table) - set(_TIER_KEYS))
-    if unknown:
-        raise ValueError(f"{where}: unknown key(s) {unknown}; valid keys are {sorted(_TIER_KEYS)}")
+    check_keys(table, _TIER_KEYS, where)
     scene = table.get("scene")
     if not isinstance(scene, str) or not scene:
         raise ValueError(f"{where}: scene must be a procedural scene's name or TOML path")
@@ -570,9 +568,7 @@ def parse_suite(raw: Mapping[str, Any], where: str = "suite") -> Suite:
         ValueError: an unknown key, vehicle, scene, method or env field; a malformed value.
     """
     raw = dict(raw)
-    unknown = sorted(set(raw) - set(_SUITE_KEYS))
-    if unknown:
-        raise ValueError(f"{where}: unknown key(s) {unknown}; valid keys are {sorted(_SUITE_KEYS)}")
+    check_keys(raw, _SUITE_KEYS, where)
     name = raw.get("name")
     if not isinstance(name, str) or not name:
         raise ValueError(f"{where}: 'name' must be a non-empty string")

@@ -107,7 +107,8 @@ def load_predictor(checkpoint: str | Path, vehicle: str) -> TraversabilityPredic
 FUSED_PERCEPTION_EVERY = 5
 """The :class:`SMPPIAgent`'s control steps between map updates: 2 Hz at the env's 10 Hz, the
 rate ``scate-collect`` fuses its training maps at; each update encodes the fused local map
-(:mod:`scate_model.nav.fusion`), which costs about three single scans."""
+(:mod:`scate_model.nav.fusion`), which took 1 to 5 times a single scan's encode time in
+``benchmarks/results/perf/fusion.json`` (measured beside other jobs)."""
 
 DEFAULT_CONTACT_SHARE = 0.99
 """The ``contact_share`` an :class:`SMPPIAgent` calibrates its threshold on by default: a cell

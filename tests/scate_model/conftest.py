@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from scate_gym.collect.dataset import SCHEMA_VERSION, write_manifest, write_tile
 from scate_gym.semantics import SemanticClass
@@ -142,3 +144,12 @@ def write_synthetic_tiles(folder: Path, clouds: list[dict[str, np.ndarray]], veh
 @pytest.fixture(scope="session")
 def synthetic_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return write_synthetic_dataset(tmp_path_factory.mktemp("synthetic"), synthetic_cloud())
+
+
+@pytest.fixture
+def one_torch_thread() -> Iterator[None]:
+    """Small tensors: one torch thread avoids OpenMP spinning on a shared machine."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
