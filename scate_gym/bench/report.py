@@ -43,7 +43,7 @@ import numpy as np
 from scate_gym.bench.compare import compare_markdown, comparison_settings, paired_comparisons
 from scate_gym.bench.digests import DigestAudit, audit_digests
 from scate_gym.bench.findings import evaluate_findings, finding_lines
-from scate_gym.bench.stats import CellStats, cell_stats, wilson_interval
+from scate_gym.bench.stats import STRIKE_FREE, CellStats, cell_stats, wilson_interval
 from scate_gym.bench.store import (
     MANIFEST,
     ResultsStore,
@@ -91,11 +91,14 @@ def summary_markdown(
     rows: list[dict[str, str]],
     suite: dict[str, Any],
     *,
-    command: str | None = None,
+    command: str | Sequence[str] | None = None,
     version: str | None = None,
     audit: DigestAudit | None = None,
 ) -> str:
     """The ``summary.md`` text of ``rows`` (``results.csv`` rows) of ``suite`` (its dict).
+
+    ``command``: the command line that made the rows, or several (each run of a resumed
+    folder), named in the "Made by" line.
 
     ``audit`` (default: :func:`~scate_gym.bench.digests.audit_digests` of ``rows``) marks the
     methods whose rows were made with files other than the shipped ones.
@@ -112,8 +115,10 @@ def summary_markdown(
     lines = [f"# scate-bench `{suite['name']}` results", ""]
     if suite.get("description"):
         lines += [suite["description"], ""]
-    if command:
-        lines += [f"Made by `{command}`" + (f" with scate-gym {version}." if version else "."), ""]
+    commands = [command] if isinstance(command, str) else list(command or ())
+    if commands:
+        made = ", then ".join(f"`{c}`" for c in commands)
+        lines += [f"Made by {made}" + (f" with scate-gym {version}." if version else "."), ""]
     per_terrain = suite.get("random_seeds") or len(suite["seeds"])
     tiers = sum(
         len(t.get("terrain_seeds") or ()) * (t.get("seeds") or len(suite["seeds"]))
@@ -131,16 +136,17 @@ def summary_markdown(
     lines += [
         f"{len(rows)} of the suite's {total} episodes are in `results.csv`. Rates are over "
         "the episodes of a row with 95 % Wilson intervals; `error` episodes count as failures. "
+        "Strike-free: successes without a chassis strike (an episode does not end on one). "
         "Time to goal is the mean over successes; forces are relative to the static wheel load; "
         "BARN = success x OT / clip(AT, 2 OT, 8 OT).",
         "",
     ]
     head = (
-        "| method | episodes | success | rollover | collision | stuck / timeout / out / error "
-        "| time to goal [s] | path ratio | mean abs roll [deg] | mean wheel force | "
-        "peak wheel force | BARN |"
+        "| method | episodes | success | strike-free | rollover | collision | "
+        "stuck / timeout / out / error | time to goal [s] | path ratio | strikes / episode | "
+        "mean abs roll [deg] | mean wheel force | peak wheel force | BARN |"
     )
-    sep = "| " + " | ".join(["---"] * 12) + " |"
+    sep = "| " + " | ".join(["---"] * 14) + " |"
     by_vm = cell_stats(rows, ("vehicle", "method"))
     for v in vehicles:
         present = [m for m in methods if (v, m) in by_vm]
@@ -151,10 +157,12 @@ def summary_markdown(
             s = by_vm[(v, m)]
             c = s.counts
             lines.append(
-                f"| {label(v, m)} | {s.n} | {_rate(s, 'success')} | {_rate(s, 'rollover')} | "
-                f"{_rate(s, 'collision')} | {c['stuck']} / {c['timeout']} / "
-                f"{c['out_of_bounds']} / {c['error']} | {_fmt(s.means['time_to_goal_s'], 1)} | "
-                f"{_fmt(s.means['path_ratio'])} | {_fmt(s.means['mean_abs_roll_deg'], 1)} | "
+                f"| {label(v, m)} | {s.n} | {_rate(s, 'success')} | {_rate(s, STRIKE_FREE)} | "
+                f"{_rate(s, 'rollover')} | {_rate(s, 'collision')} | {c['stuck']} / "
+                f"{c['timeout']} / {c['out_of_bounds']} / {c['error']} | "
+                f"{_fmt(s.means['time_to_goal_s'], 1)} | {_fmt(s.means['path_ratio'])} | "
+                f"{_fmt(s.means['chassis_strikes'], 1)} | "
+                f"{_fmt(s.means['mean_abs_roll_deg'], 1)} | "
                 f"{_fmt(s.means['mean_wheel_force_rel'])} | "
                 f"{_fmt(s.means['peak_wheel_force_rel'])} | {_fmt(s.means['barn_score'])} |"
             )
@@ -463,6 +471,15 @@ def audit_folder(out: str | Path) -> DigestAudit:
     return audit_digests(rows, manifest["suite"]["methods"])
 
 
+def recorded_commands(manifest: dict[str, Any]) -> list[str]:
+    """The distinct command lines of the runs recorded in a results folder's manifest that ran
+    episodes, in order (runs recorded without one, made before the manifest kept it, are left
+    out)."""
+    runs = manifest.get("runs") or []
+    found = [r["command"] for r in runs if r.get("command") and r.get("episodes_run", 0) > 0]
+    return list(dict.fromkeys(found))
+
+
 def _load(out: Path) -> tuple[list[dict[str, str]], dict[str, Any]]:
     manifest_path = out / MANIFEST
     if not manifest_path.is_file():
@@ -486,9 +503,10 @@ def write_report(
     """Write ``summary.md``, ``summary.json`` and (``plots``) the PNGs of the results folder
     ``out``; the files written.
 
-    The tables come first: a chart that fails to draw is skipped with a warning, the tables
-    stay. ``on_warning`` gets one line per warning (methods of stale or unknown digest, charts
-    not drawn); default: none reported.
+    The "Made by" line names the commands the manifest's runs recorded
+    (:func:`recorded_commands`), else ``command``. The tables come first: a chart that fails to
+    draw is skipped with a warning, the tables stay. ``on_warning`` gets one line per warning
+    (methods of stale or unknown digest, charts not drawn); default: none reported.
 
     Raises:
         ValueError: ``out`` is not a scate-bench results folder.
@@ -514,8 +532,9 @@ def write_report(
     for message in audit.messages():
         warn(message)
     written = []
+    made_by = recorded_commands(manifest) or ([command] if command else [])
     text = summary_markdown(
-        rows, suite_dict, command=command, version=manifest.get("package_version"), audit=audit
+        rows, suite_dict, command=made_by, version=manifest.get("package_version"), audit=audit
     )
     atomic_write_bytes(out / "summary.md", (text + "\n").encode())
     written.append(out / "summary.md")
@@ -597,9 +616,10 @@ def readme_block(summary: dict[str, Any], source: str) -> str:
     (``summary``) at ``source`` (the folder, relative to the README, POSIX separators).
 
     Its first line names ``source``; then the success counts per method (rows) and vehicle
-    (columns) over every scene of the suite, each marked better or worse than the paired
-    comparisons' reference where the exact McNemar test says so (``summary["paired"]``,
-    absent in summaries written before it: counts only), and the findings' verdicts.
+    (columns) over every scene of the suite, with the strike-free ones among them, each marked
+    better or worse than the paired comparisons' reference where the exact McNemar test says
+    so (``summary["paired"]``, absent in summaries written before it: counts only), and the
+    findings' verdicts.
 
     Raises:
         ValueError: ``summary`` is not a scate-bench ``summary.json`` (no
@@ -630,7 +650,8 @@ def readme_block(summary: dict[str, Any], source: str) -> str:
         f"<!-- source: {source} -->",
         f"Suite `{summary.get('suite')}` ({summary.get('episodes')} episodes, scate-gym "
         f"{summary.get('package_version')}),",
-        f"from [{source}/]({source}/README.md): episodes that reach the goal, all scenes pooled.",
+        f"from [{source}/]({source}/README.md): episodes that reach the goal, all scenes pooled",
+        "(strike-free: of those, the ones without a chassis strike).",
         "",
         "| method | " + " | ".join(vehicles) + " |",
         "| " + " | ".join(["---"] * (len(vehicles) + 1)) + " |",
@@ -643,6 +664,8 @@ def readme_block(summary: dict[str, Any], source: str) -> str:
                 row.append("–")
                 continue
             text = f"{cell['counts']['success']} / {cell['episodes']}"
+            if STRIKE_FREE in cell["counts"]:
+                text += f" ({cell['counts'][STRIKE_FREE]} strike-free)"
             c = verdicts.get((v, m))
             if c is not None and c.get("winner"):
                 word = "better" if c["winner"] == m else "worse"

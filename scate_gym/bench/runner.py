@@ -427,6 +427,7 @@ def run_suite(
     check_agents: bool = True,
     progress: bool = True,
     on_row: Callable[[dict[str, str]], None] | None = None,
+    command: str | None = None,
 ) -> RunReport:
     """Run the episodes of ``jobs`` (default: all of ``suite``) not yet in ``out``.
 
@@ -438,6 +439,8 @@ def run_suite(
         check_agents: :func:`preflight` first.
         progress: a tqdm bar on stderr with the time left.
         on_row: called with each row as it is saved.
+        command: the command line of this run, kept in the folder's manifest (its ``runs``)
+            for the report's "Made by" line.
 
     Raises:
         BenchError: see :class:`ResultsStore`, :func:`preflight`, :func:`execute`.
@@ -467,6 +470,8 @@ def run_suite(
         "wall_s": 0.0,
         "finished": False,
     }
+    if command:
+        record["command"] = command
     store.manifest["runs"].append(record)
     store.write_manifest()
     payloads = [payload_for(suite, j, store.out, threads) for j in pending]

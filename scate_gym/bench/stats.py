@@ -2,6 +2,12 @@
 
 Rates are over a group's episodes (``error`` episodes count in the denominator, as failures);
 means are over the episodes that have the metric (time to goal over successes only).
+
+Besides the outcomes, a group counts its *strike-free* successes (:data:`STRIKE_FREE`): episodes
+that reach the goal without a single chassis strike (``chassis_strikes == 0``). An episode does
+not end on a strike, so ``success`` rewards a vehicle that scrapes its underbody over bumps it
+cannot clear; the vehicle-aware oracle avoids those by construction, and the strike-free rate
+is the figure on which it is the upper bound.
 """
 
 from __future__ import annotations
@@ -15,10 +21,16 @@ import numpy as np
 
 from scate_gym.bench.fields import METRIC_FIELDS
 
-__all__ = ["OUTCOMES", "CellStats", "cell_stats", "wilson_interval"]
+__all__ = ["OUTCOMES", "RATES", "STRIKE_FREE", "CellStats", "cell_stats", "wilson_interval"]
 
 
 OUTCOMES = ("success", "rollover", "collision", "stuck", "timeout", "out_of_bounds", "error")
+
+STRIKE_FREE = "strike_free"
+"""Count of :class:`CellStats`: successes without a chassis strike (module docstring)."""
+
+RATES = ("success", STRIKE_FREE, "rollover", "collision")
+"""The rates ``CellStats.as_dict`` reports with their intervals."""
 
 
 def wilson_interval(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
@@ -54,6 +66,9 @@ class CellStats:
         self.n = len(rows)
         self.counts = {o: sum(r["outcome"] == o for r in rows) for o in OUTCOMES}
         self.counts["other"] = self.n - sum(self.counts[o] for o in OUTCOMES)
+        self.counts[STRIKE_FREE] = sum(
+            r["outcome"] == "success" and _num(r, "chassis_strikes") == 0 for r in rows
+        )
         self.means: dict[str, float | None] = {}
         skip = ("outcome", "success", "steps", "time_s", "barn_score")  # barn: below
         keys = [k for k in METRIC_FIELDS if k not in skip]
@@ -79,8 +94,8 @@ class CellStats:
         return {
             "episodes": self.n,
             "counts": dict(self.counts),
-            "rates": {o: self.rate(o) for o in ("success", "rollover", "collision")},
-            "ci95": {o: list(self.interval(o)) for o in ("success", "rollover", "collision")},
+            "rates": {o: self.rate(o) for o in RATES},
+            "ci95": {o: list(self.interval(o)) for o in RATES},
             "means": dict(self.means),
         }
 

@@ -253,6 +253,7 @@ def main(argv: list[str] | None = None) -> int:
                 threads=args.threads,
                 retry_errors=args.retry_errors,
                 progress=not args.quiet,
+                command=command,
             )
             written = write_report(
                 args.out,

@@ -122,6 +122,21 @@ def test_rows_carry_the_digests_of_the_files_the_agent_read(tmp_path: Path) -> N
     assert rows["pure_pursuit"]["checkpoint_sha256"] == rows["pure_pursuit"]["policy_sha256"] == ""
 
 
+def test_the_report_names_every_command_that_ran_episodes(tmp_path: Path) -> None:
+    suite = suite_of(tmp_path, ["pure_pursuit"])
+    out = tmp_path / "out"
+    first = "scate-bench --suite tiny --seeds 1"
+    run_suite(suite, out, jobs=suite.select(seeds=1), progress=False, command=first)
+    run_suite(suite, out, jobs=suite.select(seeds=1), progress=False, command="ran nothing")
+    run_suite(suite, out, progress=False, command="scate-bench --suite tiny")
+    write_report(out, plots=False)  # as `scate-bench report DIR`: no command given
+    made = [line for line in (out / "summary.md").read_text().splitlines() if "Made by" in line]
+    assert made == [
+        "Made by `scate-bench --suite tiny --seeds 1`, then `scate-bench --suite tiny` with "
+        f"scate-gym {json.loads((out / 'suite.json').read_text())['package_version']}."
+    ]
+
+
 def test_agent_digests_read_the_rl_agent_and_its_channels(tmp_path: Path) -> None:
     class Hook:
         checkpoint = tmp_path / "scate.pt"

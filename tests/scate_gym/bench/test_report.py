@@ -42,6 +42,41 @@ def test_cell_stats_counts_errors_as_failures() -> None:
     assert s.means["mean_speed_mps"] == pytest.approx(5.0)
 
 
+def test_strike_free_counts_only_successes_without_a_chassis_strike() -> None:
+    rows = [
+        row("suv", "s", "m", 0, "success", chassis_strikes=0),
+        row("suv", "s", "m", 1, "success", chassis_strikes=3),
+        row("suv", "s", "m", 2, "collision", chassis_strikes=0),
+        row("suv", "s", "m", 3, "success"),  # no strike count recorded: not known to be free
+    ]
+    rows[3]["chassis_strikes"] = ""
+    s = CellStats(rows)
+    assert s.counts["success"] == 3 and s.counts["strike_free"] == 1
+    assert s.rate("strike_free") == pytest.approx(0.25)
+    lo, hi = s.interval("strike_free")
+    assert lo < 0.25 < hi
+    d = s.as_dict()
+    assert d["rates"]["strike_free"] == pytest.approx(0.25) and len(d["ci95"]["strike_free"]) == 2
+    assert s.counts["other"] == 0  # the strike-free count is not an outcome
+    suite = {
+        "name": "t",
+        "vehicles": ["suv"],
+        "scenes": ["s"],
+        "random_scenes": 0,
+        "methods": {"m": {}},
+        "seeds": [0, 1, 2, 3],
+    }
+    md = summary_markdown(rows, suite)
+    header = next(line for line in md.splitlines() if line.startswith("| method | episodes"))
+    cells = next(line for line in md.splitlines() if line.startswith("| m | 4 |"))
+    columns = [c.strip() for c in header.strip("|").split("|")]
+    values = [c.strip() for c in cells.strip("|").split("|")]
+    assert len(columns) == len(values)
+    assert values[columns.index("strike-free")].startswith("0.25 [")
+    assert values[columns.index("success")].startswith("0.75 [")
+    assert values[columns.index("strikes / episode")] == "1.0"
+
+
 def test_paper_findings_follow_their_rules() -> None:
     car = "compact_car"
     rows = []
