@@ -6,8 +6,8 @@ means are over the episodes that have the metric (time to goal over successes on
 Besides the outcomes, a group counts its *strike-free* successes (:data:`STRIKE_FREE`): episodes
 that reach the goal without a single chassis strike (``chassis_strikes == 0``). An episode does
 not end on a strike, so ``success`` rewards a vehicle that scrapes its underbody over bumps it
-cannot clear; the vehicle-aware oracle avoids those by construction, and the strike-free rate
-is the figure on which it is the upper bound.
+cannot clear; the vehicle-aware oracle avoids those by construction, so the strike-free rate
+is the one to compare it on.
 """
 
 from __future__ import annotations
