@@ -91,14 +91,14 @@ def summary_markdown(
     rows: list[dict[str, str]],
     suite: dict[str, Any],
     *,
-    command: str | Sequence[str] | None = None,
+    commands: Sequence[str] = (),
     version: str | None = None,
     audit: DigestAudit | None = None,
 ) -> str:
     """The ``summary.md`` text of ``rows`` (``results.csv`` rows) of ``suite`` (its dict).
 
-    ``command``: the command line that made the rows, or several (each run of a resumed
-    folder), named in the "Made by" line.
+    ``commands``: the command lines that made the rows (each run of a resumed folder), named in
+    the "Made by" line.
 
     ``audit`` (default: :func:`~scate_gym.bench.digests.audit_digests` of ``rows``) marks the
     methods whose rows were made with files other than the shipped ones.
@@ -115,7 +115,6 @@ def summary_markdown(
     lines = [f"# scate-bench `{suite['name']}` results", ""]
     if suite.get("description"):
         lines += [suite["description"], ""]
-    commands = [command] if isinstance(command, str) else list(command or ())
     if commands:
         made = ", then ".join(f"`{c}`" for c in commands)
         lines += [f"Made by {made}" + (f" with scate-gym {version}." if version else "."), ""]
@@ -495,7 +494,6 @@ def _load(out: Path) -> tuple[list[dict[str, str]], dict[str, Any]]:
 def write_report(
     out: str | Path,
     *,
-    command: str | None = None,
     plots: bool = True,
     allow_mixed_digests: bool = False,
     on_warning: Callable[[str], None] | None = None,
@@ -504,9 +502,9 @@ def write_report(
     ``out``; the files written.
 
     The "Made by" line names the commands the manifest's runs recorded
-    (:func:`recorded_commands`), else ``command``. The tables come first: a chart that fails to
-    draw is skipped with a warning, the tables stay. ``on_warning`` gets one line per warning
-    (methods of stale or unknown digest, charts not drawn); default: none reported.
+    (:func:`recorded_commands`). The tables come first: a chart that fails to draw is skipped
+    with a warning, the tables stay. ``on_warning`` gets one line per warning (methods of stale
+    or unknown digest, charts not drawn); default: none reported.
 
     Raises:
         ValueError: ``out`` is not a scate-bench results folder.
@@ -532,9 +530,12 @@ def write_report(
     for message in audit.messages():
         warn(message)
     written = []
-    made_by = recorded_commands(manifest) or ([command] if command else [])
     text = summary_markdown(
-        rows, suite_dict, command=made_by, version=manifest.get("package_version"), audit=audit
+        rows,
+        suite_dict,
+        commands=recorded_commands(manifest),
+        version=manifest.get("package_version"),
+        audit=audit,
     )
     atomic_write_bytes(out / "summary.md", (text + "\n").encode())
     written.append(out / "summary.md")

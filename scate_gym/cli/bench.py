@@ -257,7 +257,6 @@ def main(argv: list[str] | None = None) -> int:
             )
             written = write_report(
                 args.out,
-                command=command,
                 plots=not args.no_plots,
                 allow_mixed_digests=args.allow_mixed_digests,
                 on_warning=_warn,
