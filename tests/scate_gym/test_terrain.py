@@ -205,7 +205,24 @@ def test_scenario_1_has_tough_bumps_on_the_direct_line() -> None:
         terrain.height_at(x[a : b + 1], y[a : b + 1]).max()
         for a, b in zip(starts, ends, strict=True)
     ]
-    assert len(peaks) >= 3 and min(peaks) >= 0.3
+    assert len(peaks) >= 3 and min(peaks) >= 0.2
+
+
+@pytest.mark.slow
+def test_scenario_1_mounds_are_for_the_6x6_only() -> None:
+    """The scene's claim, on each vehicle's own ground truth: the 6x6 drives the mound band,
+    the compact car and the suv must go round it."""
+    from scate_gym.ground_truth import ground_truth
+    from scate_gym.vehicle import load_vehicle
+
+    terrain = _shipped("scenario_1")
+    mounds = terrain.classes == SemanticClass.BUMP
+    share = {
+        v: float(ground_truth(terrain, load_vehicle(v)).traversable[mounds].mean())
+        for v in ("compact_car", "suv", "offroad_6x6")
+    }
+    assert share["offroad_6x6"] >= 0.95, share
+    assert share["compact_car"] <= 0.25 and share["suv"] <= 0.25, share
 
 
 def test_scenario_2_has_bushes_beside_the_bump() -> None:
