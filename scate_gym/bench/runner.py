@@ -2,8 +2,10 @@
 
 ``run_suite(suite, out)`` writes into the folder ``out``:
 
-- ``suite.json``: the suite (its content and sha256), the package version, and one record per
-  invocation (executor, workers, episodes run, wall time). A folder holding another suite is
+- ``suite.json``: the suite (its content and sha256), the package version, the sha256 of each
+  scene and vehicle TOML (``inputs``, :mod:`scate_gym.bench.inputs`), and one record per
+  invocation (executor, workers, episodes run, wall time; a :func:`drop_rows` too). A folder
+  holding another suite, or rows made with another version of a scene or vehicle file, is
   refused before anything runs.
 - ``results.csv``: one row per episode (:data:`RESULT_FIELDS`), appended and flushed to disk
   as each episode ends, with the sha256 of the checkpoint and policy file its agent read
@@ -48,6 +50,7 @@ import numpy as np
 
 from scate_gym import __version__
 from scate_gym.bench.digests import agent_digests, expected_files
+from scate_gym.bench.inputs import changed_inputs, input_digests
 from scate_gym.bench.store import (
     DIGEST_FIELDS,
     MANIFEST,
@@ -352,7 +355,8 @@ class AdoptReport:
     adopted: int
     """Rows copied (with their path files)."""
     changed: int
-    """Rows of jobs the new suite runs differently (env, agent, kwargs or step limit): left."""
+    """Rows of jobs the new suite runs differently (env, agent, kwargs or step limit), or whose
+    scene or vehicle file changed since they were made (:mod:`scate_gym.bench.inputs`): left."""
     absent: int
     """Rows of jobs that are not in the new suite: left."""
     present: int
@@ -380,6 +384,13 @@ def adopt_rows(src: str | Path, suite: Suite, out: str | Path) -> AdoptReport:
         raise BenchError(f"{manifest_path}: {exc}") from exc
     old = ResultsStore(src, old_suite)
     store = ResultsStore(out, suite)
+    check_inputs(store)
+    moved = {
+        (c.kind, c.name)
+        for c in changed_inputs(
+            old_manifest.get("inputs"), store.manifest["inputs"], old.rows.values()
+        )
+    }
     new_jobs = {j.key: j for j in suite.jobs()}
     old_jobs = {j.key: j for j in old_suite.jobs()}
     adopted = changed = absent = present = 0
@@ -391,7 +402,10 @@ def adopt_rows(src: str | Path, suite: Suite, out: str | Path) -> AdoptReport:
         if job is None or key not in old_jobs:
             absent += 1
             continue
-        if payload_for(suite, job, None, 1) != payload_for(old_suite, old_jobs[key], None, 1):
+        if (
+            payload_for(suite, job, None, 1) != payload_for(old_suite, old_jobs[key], None, 1)
+            or {("scenes", row["scene"]), ("vehicles", row["vehicle"])} & moved
+        ):
             changed += 1
             continue
         path = path_file(src, key)
@@ -412,6 +426,112 @@ def adopt_rows(src: str | Path, suite: Suite, out: str | Path) -> AdoptReport:
     )
     store.write_manifest()
     return AdoptReport(adopted, changed, absent, present)
+
+
+def check_inputs(store: ResultsStore) -> None:
+    """Refuse a folder whose rows were made with other scene or vehicle files than the
+    suite's now, else record the current digests in its manifest (``inputs``, written with
+    the run's record); :mod:`scate_gym.bench.inputs`.
+
+    Raises:
+        BenchError: naming each changed file, its rows and the ``drop`` command.
+    """
+    current = input_digests(store.suite)
+    recorded = store.manifest.get("inputs")
+    changes = changed_inputs(recorded, current, store.rows.values())
+    if changes:
+        flags = {
+            kind: ",".join(c.name for c in changes if c.kind == kind)
+            for kind in ("scenes", "vehicles")
+        }
+        drop = " ".join(f"--{k} {v}" for k, v in flags.items() if v)
+        raise BenchError(
+            f"{store.out}: rows were made with other files than the suite's now; nothing was "
+            "run:\n"
+            + "\n".join(f"- {c.describe()}" for c in changes)
+            + f"\nremove those rows with `scate-bench drop {store.out} {drop}` (the rerun "
+            "makes them again with the current files), or use another --out folder"
+        )
+    merged = {k: dict((recorded or {}).get(k, {})) for k in current}
+    for kind, digests in current.items():
+        merged[kind].update(digests)
+    store.manifest["inputs"] = merged
+
+
+@dataclass(frozen=True)
+class DropReport:
+    """What :func:`drop_rows` did."""
+
+    dropped: int
+    """Rows removed (with their path files)."""
+    kept: int
+    """Rows left in ``results.csv``."""
+
+
+def drop_rows(
+    out: str | Path,
+    *,
+    vehicles: list[str] | None = None,
+    scenes: list[str] | None = None,
+    methods: list[str] | None = None,
+    command: str | None = None,
+) -> DropReport:
+    """Remove from the results folder ``out`` the rows (and ``paths/`` files) of the given
+    vehicles, scenes (ids: ``scenario_1``, ``random``) and methods: a row goes when it
+    matches every filter given. ``results.csv`` is rewritten atomically; ``suite.json``
+    records the drop (with ``command``) in its ``runs`` and forgets the digests of scenes and
+    vehicles left without rows, so that the next run records the current files.
+
+    Raises:
+        BenchError: no filter given, a name the folder's suite does not have, or ``out`` is
+            not a results folder.
+    """
+    out = Path(out)
+    manifest_path = out / MANIFEST
+    if not manifest_path.is_file():
+        raise BenchError(f"{out} is not a scate-bench results folder (no {MANIFEST})")
+    if not (vehicles or scenes or methods):
+        raise BenchError("drop needs at least one of --vehicles, --scenes, --methods")
+    try:
+        manifest = json.loads(manifest_path.read_text())
+        suite = suite_from_manifest(manifest, where=str(manifest_path))
+    except (json.JSONDecodeError, ValueError) as exc:
+        raise BenchError(f"{manifest_path}: {exc}") from exc
+    valid = {
+        "vehicles": list(suite.vehicles),
+        "scenes": list(suite.scene_names()),
+        "methods": list(suite.methods),
+    }
+    filters = {"vehicle": vehicles, "scene": scenes, "method": methods}
+    for (kind, names), column in zip(valid.items(), filters, strict=True):
+        unknown = sorted(set(filters[column] or ()) - set(names))
+        if unknown:
+            raise BenchError(f"{kind} {unknown} are not in suite {suite.name!r}; it has {names}")
+    store = ResultsStore(out, suite)
+    keys = [
+        key
+        for key, row in store.rows.items()
+        if all(names is None or row[col] in names for col, names in filters.items())
+    ]
+    store.drop(keys)
+    for key in keys:
+        path_file(out, key).unlink(missing_ok=True)
+    inputs = store.manifest.get("inputs")
+    if inputs:
+        for kind, column in (("scenes", "scene"), ("vehicles", "vehicle")):
+            used = {row[column] for row in store.rows.values()}
+            inputs[kind] = {k: v for k, v in inputs.get(kind, {}).items() if k in used}
+    record: dict[str, Any] = {
+        "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "package_version": __version__,
+        "dropped": len(keys),
+        "filter": {k: v for k, v in filters.items() if v},
+    }
+    if command:
+        record["command"] = command
+    store.manifest["runs"].append(record)
+    store.write_manifest()
+    return DropReport(dropped=len(keys), kept=len(store.rows))
 
 
 def run_suite(
@@ -451,6 +571,7 @@ def run_suite(
         raise BenchError(f"unknown executor {executor!r}; valid executors are {list(EXECUTORS)}")
     jobs = suite.jobs() if jobs is None else list(jobs)
     store = ResultsStore(out, suite)
+    check_inputs(store)
     if retry_errors:
         store.drop(k for k, r in store.rows.items() if r["outcome"] == "error")
     done = store.done()

@@ -10,12 +10,17 @@ Example::
     scate-bench readme benchmarks/results/paper [--readme README.md]
     scate-bench solvable random_hard --vehicle compact_car --split test -n 20
     scate-bench adopt old/paper --suite paper --out results/paper
+    scate-bench drop results/paper --scenes scenario_1 [--vehicles suv] [--methods scate]
 
 Rerunning the same command resumes: the episodes already in ``DIR/results.csv`` are skipped.
 ``--vehicles``, ``--scenes``, ``--methods`` and ``--seeds K`` (the first K seeds) run part of a
 suite into the same folder; the rest can follow later. The run prints how many episodes it ran
 and its wall time, and records both in ``DIR/suite.json``. ``adopt SRC`` copies into a folder
 of a revised suite the rows of an older folder whose episodes the suite still runs the same way.
+``suite.json`` records the sha256 of every scene and vehicle TOML (:mod:`scate_gym.bench.inputs`):
+a run into a folder whose rows were made with another version of one of those files is refused,
+and ``drop DIR --scenes NAME`` (``--vehicles``, ``--methods``: a row goes when it matches every
+filter given) removes such rows and their paths so that the rerun makes them again.
 A run (or ``adopt``) holds the lock of ``--out`` while it writes (:mod:`scate_gym.lock`): a
 second one into the same folder exits 2 at once, naming the holder's pid and command;
 ``report`` reads without it. ``readme DIR`` rewrites the results block of README.md (between
@@ -157,6 +162,45 @@ def _adopt_main(argv: list[str]) -> int:
     return 0
 
 
+def _drop_main(argv: list[str]) -> int:
+    from scate_gym.bench.report import write_report
+    from scate_gym.bench.runner import drop_rows
+
+    ap = argparse.ArgumentParser(
+        prog="scate-bench drop",
+        description="remove rows (and their paths) from a results folder, to be run again",
+    )
+    ap.add_argument("out", help="a scate-bench results folder")
+    ap.add_argument("--vehicles", help="comma-separated vehicles")
+    ap.add_argument("--scenes", help="comma-separated scene ids (scenario_1, random, ...)")
+    ap.add_argument("--methods", help="comma-separated methods")
+    ap.add_argument("--no-plots", action="store_true")
+    _mixed_flag(ap)
+    args = ap.parse_args(argv)
+    command = "scate-bench drop " + shlex.join(argv)
+    try:
+        with folder_lock(args.out, command=command):
+            report = drop_rows(
+                args.out,
+                vehicles=_list(args.vehicles),
+                scenes=_list(args.scenes),
+                methods=_list(args.methods),
+                command=command,
+            )
+            if report.kept:
+                write_report(
+                    args.out,
+                    plots=not args.no_plots,
+                    allow_mixed_digests=args.allow_mixed_digests,
+                    on_warning=_warn,
+                )
+    except (ValueError, BenchError) as exc:
+        print(f"scate-bench drop: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"dropped {report.dropped} row(s) from {args.out}; {report.kept} remain")
+    return 0
+
+
 def _readme_main(argv: list[str]) -> int:
     from scate_gym.bench.report import update_readme
 
@@ -222,6 +266,8 @@ def main(argv: list[str] | None = None) -> int:
         return _report_main(argv[1:])
     if argv[:1] == ["adopt"]:
         return _adopt_main(argv[1:])
+    if argv[:1] == ["drop"]:
+        return _drop_main(argv[1:])
     args = _parser().parse_args(argv)
     if not args.suite or not args.out:
         print("scate-bench: error: --suite and --out are required", file=sys.stderr)

@@ -218,3 +218,85 @@ def test_procedural_tier_runs_each_terrain_of_its_scene(tmp_path: Path) -> None:
     # each terrain is its own layout: the start poses differ
     starts = [np.load(path_file(tmp_path / "out", r["key"]))[0] for r in rows]
     assert not np.allclose(starts[0][:2], starts[1][:2])
+
+
+def test_a_changed_scene_file_is_refused_until_its_rows_are_dropped(tmp_path: Path, capsys) -> None:
+    """Rows name their scene, not its content: after the scene TOML changes, a resumed run
+    must not add rows of the new scene beside those of the old one. It is refused, naming
+    the scene and the drop command; ``drop`` removes the rows and paths, and the rerun makes
+    them with the current file, as a fresh folder would."""
+    suite = tiny_suite(
+        tmp_path, vehicles=["suv"], methods=["pure_pursuit"], agents={}, max_steps=30
+    )
+    out = tmp_path / "out"
+    run_suite(suite, out, progress=False)
+    inputs = json.loads((out / "suite.json").read_text())["inputs"]
+    assert set(inputs["scenes"]) == {"small"} and set(inputs["vehicles"]) == {"suv"}
+    before = rows_of(out)
+    (tmp_path / "small.toml").write_text(
+        SMALL_SCENE.replace("goal = [6.0, 0.0]", "goal = [8.0, 3.0]")
+    )
+    with pytest.raises(
+        BenchError, match=r"(?s)scene 'small': 2 row\(s\).*scate-bench drop .* --scenes small"
+    ):
+        run_suite(suite, out, progress=False)
+    assert rows_of(out) == before  # nothing written
+    assert main(["drop", str(out), "--scenes", "nowhere"]) == 2
+    assert "not in suite" in capsys.readouterr().err
+    assert main(["drop", str(out)]) == 2
+    assert main(["drop", str(out), "--scenes", "small", "--no-plots"]) == 0
+    assert "dropped 2 row(s)" in capsys.readouterr().out
+    assert not rows_of(out) and not list((out / "paths").glob("*.npy"))
+    manifest = json.loads((out / "suite.json").read_text())
+    assert manifest["runs"][-1]["dropped"] == 2 and manifest["inputs"]["scenes"] == {}
+    report = run_suite(suite, out, progress=False)
+    assert report.episodes_run == 2
+    run_suite(suite, tmp_path / "fresh", progress=False)
+    assert rows_of(out) == rows_of(tmp_path / "fresh") != before
+
+
+def test_drop_keeps_the_rows_that_miss_a_filter(tmp_path: Path) -> None:
+    from scate_gym.bench.runner import drop_rows
+
+    suite = tiny_suite(tmp_path, max_steps=10, seeds=1)
+    run_suite(suite, tmp_path / "out", progress=False)
+    report = drop_rows(tmp_path / "out", vehicles=["suv"], methods=["wobble"])
+    assert (report.dropped, report.kept) == (1, 3)
+    keys = {r["key"] for r in rows_of(tmp_path / "out")}
+    assert keys == {
+        "suv/small/pure_pursuit/0",
+        "compact_car/small/pure_pursuit/0",
+        "compact_car/small/wobble/0",
+    }
+    assert not path_file(tmp_path / "out", "suv/small/wobble/0").exists()
+    assert run_suite(suite, tmp_path / "out", progress=False).episodes_run == 1
+
+
+def test_adopt_leaves_the_rows_of_a_changed_scene_file(tmp_path: Path) -> None:
+    from scate_gym.bench.runner import adopt_rows
+
+    old = tiny_suite(tmp_path, vehicles=["suv"], methods=["pure_pursuit"], agents={}, max_steps=10)
+    run_suite(old, tmp_path / "old", progress=False)
+    new = tiny_suite(
+        tmp_path, vehicles=["suv"], methods=["pure_pursuit"], agents={}, max_steps=10, seeds=3
+    )
+    (tmp_path / "small.toml").write_text(
+        SMALL_SCENE.replace("amplitude_m = 0.02", "amplitude_m = 0.05")
+    )
+    report = adopt_rows(tmp_path / "old", new, tmp_path / "new")
+    assert (report.adopted, report.changed) == (0, 2)
+
+
+def test_changed_inputs_counts_rows_of_changed_files_only() -> None:
+    from scate_gym.bench.inputs import changed_inputs
+
+    recorded = {"scenes": {"a": "1", "b": "2"}, "vehicles": {"suv": "9"}}
+    current = {"scenes": {"a": "1", "b": "3", "c": "4"}, "vehicles": {"suv": "8"}}
+    rows = [{"scene": "b", "vehicle": "suv"}, {"scene": "a", "vehicle": "suv"}]
+    changes = changed_inputs(recorded, current, rows)
+    assert [(c.kind, c.name, c.rows) for c in changes] == [
+        ("scenes", "b", 1),
+        ("vehicles", "suv", 2),
+    ]
+    assert changed_inputs(None, current, rows) == []
+    assert changed_inputs(recorded, current, [{"scene": "c", "vehicle": "x"}]) == []
