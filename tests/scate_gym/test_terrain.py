@@ -225,6 +225,31 @@ def test_scenario_1_mounds_are_for_the_6x6_only() -> None:
     assert share["compact_car"] <= 0.25 and share["suv"] <= 0.25, share
 
 
+@pytest.mark.slow
+def test_scenario_1_field_spans_the_route_so_only_the_6x6_goes_straight() -> None:
+    """On each vehicle's own ground truth (routes as :mod:`scate_gym.solvable` finds them):
+    the 6x6 has a route inside the corridor |y| <= 3 m of the direct line, through the field;
+    the compact car and the suv have none inside |y| <= 7.5 m (the field's width), so they
+    must go round it, and a route round it exists."""
+    from scate_gym.solvable import blocked_mask, route_exists
+    from scate_gym.vehicle import load_vehicle
+
+    terrain = _shipped("scenario_1")
+    ys = terrain.y_min_m + terrain.cell_size_m * np.arange(terrain.heights_m.shape[0])
+
+    def corridor(half_width_m: float) -> np.ndarray:
+        outside = np.abs(ys) > half_width_m
+        return np.broadcast_to(outside[:, None], terrain.heights_m.shape)
+
+    six = load_vehicle("offroad_6x6")
+    assert route_exists(terrain, six, blocked=blocked_mask(terrain, six) | corridor(3.0))
+    for name in ("compact_car", "suv"):
+        spec = load_vehicle(name)
+        blocked = blocked_mask(terrain, spec)
+        assert route_exists(terrain, spec, blocked=blocked), name
+        assert not route_exists(terrain, spec, blocked=blocked | corridor(7.5)), name
+
+
 def test_scenario_2_has_bushes_beside_the_bump() -> None:
     terrain = _shipped("scenario_2")
     assert terrain.class_at(0.0, 0.0) == SemanticClass.BUMP
