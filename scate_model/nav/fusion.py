@@ -4,7 +4,7 @@ The traversability model learns from maps fused over many scans (``scate-collect
 os128 at 2 Hz into 0.1 m voxels); one scan of the benchmark's sparser hdl32 has the density of
 none of them: its far rings lie metres apart, and a network that reads the geometry of each
 point's neighbours sees another terrain there (on ``scenario_1`` the shipped 6x6 map blocked
-45 % of the mound points of one hdl32 scan after 3 s of driving, 14 % of the fused map of 8;
+48 % of the mound points of one hdl32 scan after 3 s of driving, 21 % of the fused map of 8;
 ``benchmarks/results/perf/fusion.json``, ``docs/navigation.md``). A navigator with a
 predictor therefore feeds it a local map: the points of the last :attr:`FusionConfig.scans`
 scans, world frame (the env's pose, as the collection uses), each scan thinned to
