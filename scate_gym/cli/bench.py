@@ -45,6 +45,7 @@ import shlex
 import signal
 import sys
 import time
+from pathlib import Path
 
 from scate_gym.bench.runner import EXECUTORS, BenchError, run_suite
 from scate_gym.bench.suite import load_suite, suite_names
@@ -103,25 +104,30 @@ def _warn(message: str) -> None:
     print(f"scate-bench: warning: {message}", file=sys.stderr)
 
 
+def _rewrite_report(args: argparse.Namespace) -> list[Path]:
+    """Rewrite ``args.out``'s tables (and plots unless ``--no-plots``); the paths written."""
+    from scate_gym.bench.report import write_report
+
+    return write_report(
+        args.out,
+        plots=not args.no_plots,
+        allow_mixed_digests=args.allow_mixed_digests,
+        on_warning=_warn,
+    )
+
+
 def _raise_interrupt(signum: int, frame: object) -> None:
     raise KeyboardInterrupt
 
 
 def _report_main(argv: list[str]) -> int:
-    from scate_gym.bench.report import write_report
-
     ap = argparse.ArgumentParser(prog="scate-bench report", description="rewrite the tables")
     ap.add_argument("out", help="a scate-bench results folder")
     ap.add_argument("--no-plots", action="store_true")
     _mixed_flag(ap)
     args = ap.parse_args(argv)
     try:
-        for path in write_report(
-            args.out,
-            plots=not args.no_plots,
-            allow_mixed_digests=args.allow_mixed_digests,
-            on_warning=_warn,
-        ):
+        for path in _rewrite_report(args):
             print(f"wrote {path}")
     except (ValueError, BenchError) as exc:
         print(f"scate-bench report: error: {exc}", file=sys.stderr)
@@ -130,7 +136,6 @@ def _report_main(argv: list[str]) -> int:
 
 
 def _adopt_main(argv: list[str]) -> int:
-    from scate_gym.bench.report import write_report
     from scate_gym.bench.runner import adopt_rows
 
     ap = argparse.ArgumentParser(
@@ -146,12 +151,7 @@ def _adopt_main(argv: list[str]) -> int:
     try:
         with folder_lock(args.out, command="scate-bench adopt " + shlex.join(argv)):
             report = adopt_rows(args.src, load_suite(args.suite), args.out)
-            write_report(
-                args.out,
-                plots=not args.no_plots,
-                allow_mixed_digests=args.allow_mixed_digests,
-                on_warning=_warn,
-            )
+            _rewrite_report(args)
     except (ValueError, BenchError) as exc:
         print(f"scate-bench adopt: error: {exc}", file=sys.stderr)
         return 2
@@ -163,7 +163,6 @@ def _adopt_main(argv: list[str]) -> int:
 
 
 def _drop_main(argv: list[str]) -> int:
-    from scate_gym.bench.report import write_report
     from scate_gym.bench.runner import drop_rows
 
     ap = argparse.ArgumentParser(
@@ -188,12 +187,7 @@ def _drop_main(argv: list[str]) -> int:
                 command=command,
             )
             if report.kept:
-                write_report(
-                    args.out,
-                    plots=not args.no_plots,
-                    allow_mixed_digests=args.allow_mixed_digests,
-                    on_warning=_warn,
-                )
+                _rewrite_report(args)
     except (ValueError, BenchError) as exc:
         print(f"scate-bench drop: error: {exc}", file=sys.stderr)
         return 2
@@ -272,7 +266,6 @@ def main(argv: list[str] | None = None) -> int:
     if not args.suite or not args.out:
         print("scate-bench: error: --suite and --out are required", file=sys.stderr)
         return 2
-    from scate_gym.bench.report import write_report
 
     # a kill (SIGTERM) unwinds like Ctrl-C: pending episodes are cancelled and the worker
     # processes end with the pool instead of living on as orphans
@@ -301,12 +294,7 @@ def main(argv: list[str] | None = None) -> int:
                 progress=not args.quiet,
                 command=command,
             )
-            written = write_report(
-                args.out,
-                plots=not args.no_plots,
-                allow_mixed_digests=args.allow_mixed_digests,
-                on_warning=_warn,
-            )
+            written = _rewrite_report(args)
             total_s = time.perf_counter() - t0
     except (ValueError, BenchError) as exc:
         print(f"scate-bench: error: {exc}", file=sys.stderr)
