@@ -70,6 +70,14 @@ def _collect_parser() -> argparse.ArgumentParser:
         default=1.0,
         help="contacts this long before and after a chassis strike are not positives (1.0 s)",
     )
+    ap.add_argument(
+        "--strand-reset-s",
+        type=float,
+        default=5.0,
+        help="a vehicle stranded this long (chassis on the ground, below 0.3 m/s) is put down "
+        "at a random free pose (5.0 s); 0: never (the rule of datasets made before it; needed "
+        "to resume one)",
+    )
     ap.add_argument("--scan-hz", type=float, default=2.0, help="scans fused per sim second")
     ap.add_argument("--voxel-m", type=float, default=0.1, help="voxel size of the fused map")
     ap.add_argument("--drift-m", type=float, default=0.0,
@@ -124,6 +132,7 @@ def main(argv: list[str] | None = None) -> int:
                 voxel_m=args.voxel_m,
                 drift_m_per_sqrt_m=args.drift_m,
                 drift_deg_per_sqrt_m=args.drift_deg,
+                strand_reset_s=None if args.strand_reset_s == 0 else args.strand_reset_s,
             ),
         )
         if args.record is not None:

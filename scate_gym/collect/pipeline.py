@@ -14,7 +14,9 @@ The labelling rule is part of the config and so of the manifest: ``safe_positive
 leaves the contacts of unsafe steps unlabeled (:func:`~scate_gym.collect.labelling.unsafe_steps`).
 A config with it off reads as configs always did (the two fields left out), so a dataset from
 before the rule reads as ``safe_positives = False`` (:func:`labelling_rule`) and resumes only with
-the rule off: one dataset never mixes rules.
+the rule off: one dataset never mixes rules. The stranding reset
+(:attr:`~scate_gym.collect.runner.RunConfig.strand_reset_s`, default on) is recorded the same
+way: a dataset from before it reads as ``strand_reset_s = None`` and resumes only with it off.
 """
 
 from __future__ import annotations
@@ -134,6 +136,8 @@ class CollectConfig:
             del d["terrain_seeds"], d["split"]
         if not self.safe_positives:
             del d["safe_positives"], d["unsafe_window_s"]
+        if self.run.strand_reset_s is None:
+            del d["run"]["strand_reset_s"]
         return json_clean(d)
 
 
@@ -226,6 +230,15 @@ def _check_folder(out: Path, config: CollectConfig) -> dict | None:
                     else " (a dataset from before the rule reads so)"
                 )
                 + ", and one dataset never mixes labelling rules"
+            )
+        if "run" in keys and ours["run"].get("strand_reset_s") != theirs.get("run", {}).get(
+            "strand_reset_s"
+        ):
+            there = theirs.get("run", {}).get("strand_reset_s")
+            hint += f"; it was driven with strand_reset_s={there}" + (
+                " (a dataset from before the rule reads so: --strand-reset-s 0)"
+                if there is None
+                else ""
             )
         raise DatasetError(
             f"{out / 'manifest.json'} was collected with another configuration (differs in "

@@ -23,7 +23,11 @@ from scate_gym.terrain import Terrain
 from scate_gym.vehicle import VehicleSpec
 from scate_gym.world import VehicleState, World, WorldConfig, end_event
 
-__all__ = ["RunConfig", "RunRecord", "collect_run"]
+__all__ = ["STRAND_SPEED_MPS", "RunConfig", "RunRecord", "collect_run"]
+
+STRAND_SPEED_MPS = 0.3
+"""Below this forward speed [m/s], with its chassis on the ground, a vehicle counts as
+stranded (:attr:`RunConfig.strand_reset_s`)."""
 
 
 @dataclass(frozen=True)
@@ -39,8 +43,19 @@ class RunConfig:
     drift_deg_per_sqrt_m: float = 0.0
     control_hz: int = 10
     explorer: ExplorerConfig = field(default_factory=ExplorerConfig)
+    strand_reset_s: float | None = 5.0
+    """A vehicle stranded this long (a chassis strike on every step, slower than
+    :data:`STRAND_SPEED_MPS`: high-centred on a bump, say, which backing up does not undo) is
+    put down at a random free pose, as after a collision (event ``stranded``) [s]; ``None``:
+    never, so that a stranded vehicle sits out the rest of its run. The contacts before it keep
+    their labels; the labelling rule (``safe_positives``) decides about those."""
 
     def __post_init__(self) -> None:
+        r = self.strand_reset_s
+        if r is not None and (isinstance(r, bool) or not isinstance(r, (int, float)) or r <= 0):
+            raise ValueError(f"strand_reset_s must be a number > 0 [s] or None, got {r!r}")
+        if r is not None:
+            object.__setattr__(self, "strand_reset_s", float(r))
         if self.duration_s <= 0 or self.scan_hz <= 0 or self.voxel_m <= 0:
             raise ValueError("duration_s, scan_hz and voxel_m must be > 0")
         if self.scan_hz > self.control_hz:
@@ -52,7 +67,8 @@ class RunRecord:
     """The outcome of one run. Per-step arrays have ``T`` rows (control steps), per-wheel ``W``.
 
     ``segment`` numbers the episodes within the run: the explorer restarts after a rollover,
-    collision or leaving the map, and wheel tracks must not be joined across a restart.
+    collision, leaving the map or being stranded, and wheel tracks must not be joined across a
+    restart.
     """
 
     voxels: VoxelMap
@@ -76,7 +92,7 @@ class RunRecord:
     """(T,) int32 episode number within the run."""
     events: list[str]
     """Why each episode but the last ended: rollover, collision, out_of_bounds,
-    physics_diverged."""
+    physics_diverged, stranded."""
     sim_time_s: float
 
 
@@ -140,6 +156,8 @@ def collect_run(
         if recorder is not None:
             recorder.log_reset({}, _info(state))
         segment = 0
+        strand_steps = None if config.strand_reset_s is None else round(config.strand_reset_s / dt)
+        stranded = 0
         for t in range(steps):
             yaw = float(state.rpy_rad[2])
             action = explorer.act(
@@ -163,6 +181,9 @@ def collect_run(
             rec["chassis_strike"][t] = state.chassis_strike
             rec["segment"][t] = segment
             event = end_event(state, terrain)
+            stranded = stranded + 1 if stuck_on_chassis(state) else 0
+            if event is None and strand_steps is not None and stranded >= strand_steps:
+                event = "stranded"
             if event is None and t % scan_every == 0:
                 scan = sensor.scan(world, noise_rng)
                 keep = scan.hit & (scan.semantic != NO_HIT)
@@ -182,6 +203,7 @@ def collect_run(
                 back = round(config.control_hz) if event == "collision" else 0
                 rec["in_contact"][max(0, t - back) : t + 1] = False
                 events.append(event)
+                stranded = 0
                 explorer.reset()
                 state = world.reset_vehicle(explorer.random_free_pose())
                 segment += 1
@@ -199,6 +221,12 @@ def collect_run(
         sim_time_s=steps * dt,
         **rec,
     )
+
+
+def stuck_on_chassis(state: VehicleState) -> bool:
+    """Whether the chassis touches the terrain while the vehicle is slower than
+    :data:`STRAND_SPEED_MPS` (one step of being stranded)."""
+    return bool(state.chassis_strike) and abs(state.speed_mps) < STRAND_SPEED_MPS
 
 
 def _info(state: VehicleState) -> dict:

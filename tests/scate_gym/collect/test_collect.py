@@ -7,6 +7,7 @@ collection and the recorded one are marked ``slow``.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import shutil
@@ -127,6 +128,13 @@ def test_other_configuration_in_folder_is_refused(short_dataset: Path, small_sce
         collect(_config(small_scene, "compact_car", runs=3, duration_s=6.0), folder, progress=False)
     after = {p: p.stat().st_mtime_ns for p in folder.rglob("*") if p.is_file()}
     assert before == after
+
+
+def test_other_stranding_rule_is_refused_naming_it(short_dataset: Path, small_scene: Path):
+    config = _config(small_scene, "compact_car", runs=1, duration_s=6.0)
+    older = dataclasses.replace(config, run=RunConfig(duration_s=6.0, strand_reset_s=None))
+    with pytest.raises(DatasetError, match=r"driven with strand_reset_s=5\.0"):
+        collect(older, short_dataset, progress=False)
 
 
 def test_corrupt_tile_and_other_schema_are_named(short_dataset: Path, tmp_path: Path):
