@@ -22,6 +22,9 @@ RESULTS = ROOT / "benchmarks" / "results"
 PACKAGE = ROOT / "scate_model"
 STALE = {"paper"}
 """Folders made with checkpoints that no longer ship (kept until their suite is rerun)."""
+EXPERIMENTS = {"model_strand"}
+"""Folders of measured-not-shipped checkpoints: their rows name files that do not ship, and
+their README lists the sha256 of each."""
 
 FILE = re.compile(r"`(?:scate_model/)?((?:checkpoints|policies)/[\w/]+\.(?:pt|zip))`")
 SHA = re.compile(r"\b[0-9a-f]{64}\b")
@@ -34,6 +37,12 @@ CSVS = sorted(RESULTS.rglob("results.csv"))
 def shipped_sha(rel: str) -> str | None:
     path = PACKAGE / rel
     return hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
+
+
+def _experiment(path: Path) -> str | None:
+    """The :data:`EXPERIMENTS` folder ``path`` lies in, or ``None``."""
+    top = path.relative_to(RESULTS).parts[0]
+    return top if top in EXPERIMENTS else None
 
 
 def test_results_folders_are_found() -> None:
@@ -63,7 +72,7 @@ def test_readme_names_its_commit_and_the_digests_of_the_files_it_used(readme: Pa
 
 @pytest.mark.parametrize(
     "path",
-    [p for p in CSVS if p.parent.name not in STALE],
+    [p for p in CSVS if p.parent.name not in STALE and _experiment(p) is None],
     ids=lambda p: str(p.parent.relative_to(RESULTS)),
 )
 def test_results_csv_digests_are_the_shipped_files(path: Path) -> None:
@@ -75,6 +84,21 @@ def test_results_csv_digests_are_the_shipped_files(path: Path) -> None:
     bad = [m for m in audit.methods.values() if m.status != "current"]
     assert not bad, audit.messages()
     assert any(r["checkpoint_sha256"] or r["policy_sha256"] for r in rows)
+
+
+@pytest.mark.parametrize(
+    "path",
+    [p for p in CSVS if _experiment(p) is not None],
+    ids=lambda p: str(p.parent.relative_to(RESULTS)),
+)
+def test_experiment_rows_name_files_their_readme_lists(path: Path) -> None:
+    readme = (RESULTS / str(_experiment(path)) / "README.md").read_text()
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    used = {r[f] for r in rows for f in DIGEST_FIELDS if r.get(f)}
+    assert used, f"{path}: no row names a checkpoint or policy"
+    missing = sorted(d for d in used if d not in readme)
+    assert not missing, f"{path}: digests not listed in its folder's README: {missing}"
 
 
 def test_report_marks_rows_made_with_another_checkpoint_stale(tmp_path: Path) -> None:
