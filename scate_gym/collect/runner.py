@@ -23,7 +23,7 @@ from scate_gym.terrain import Terrain
 from scate_gym.vehicle import VehicleSpec
 from scate_gym.world import VehicleState, World, WorldConfig, end_event
 
-__all__ = ["STRAND_SPEED_MPS", "RunConfig", "RunRecord", "collect_run"]
+__all__ = ["STRAND_SPEED_MPS", "RunConfig", "RunRecord", "collect_run", "stuck_on_chassis"]
 
 STRAND_SPEED_MPS = 0.3
 """Below this forward speed [m/s], with its chassis on the ground, a vehicle counts as
