@@ -29,7 +29,7 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from scate_gym.collect.runner import RunRecord
+from scate_gym.collect.runner import STALL_SPEED_MPS, RunRecord
 
 __all__ = [
     "LABEL_FIELDS",
@@ -47,10 +47,9 @@ LABEL_FIELDS = ("force_mean_n", "force_peak_n", "imu_peak_z_mps2", "speed_mps", 
 
 MAX_UNSAFE_WINDOW_S = 10.0
 """Largest accepted unsafe window on each side of an unsafe step [s]."""
-STALL_SPEED_MPS = 0.3
-"""A stall: forward speed below this [m/s] ..."""
 STALL_TIME_S = 2.0
-"""... for longer than this [s] ..."""
+"""A stall: forward speed below :data:`STALL_SPEED_MPS` (shared with the stranding reset) for
+longer than this [s] ..."""
 STALL_THROTTLE = 0.3
 """... while the throttle command (in [-1, 1]) exceeds this."""
 

@@ -231,10 +231,8 @@ def _check_folder(out: Path, config: CollectConfig) -> dict | None:
                 )
                 + ", and one dataset never mixes labelling rules"
             )
-        if "run" in keys and ours["run"].get("strand_reset_s") != theirs.get("run", {}).get(
-            "strand_reset_s"
-        ):
-            there = theirs.get("run", {}).get("strand_reset_s")
+        there = theirs.get("run", {}).get("strand_reset_s")
+        if "run" in keys and ours["run"].get("strand_reset_s") != there:
             hint += f"; it was driven with strand_reset_s={there}" + (
                 " (a dataset from before the rule reads so: --strand-reset-s 0)"
                 if there is None

@@ -23,11 +23,12 @@ from scate_gym.terrain import Terrain
 from scate_gym.vehicle import VehicleSpec
 from scate_gym.world import VehicleState, World, WorldConfig, end_event
 
-__all__ = ["STRAND_SPEED_MPS", "RunConfig", "RunRecord", "collect_run", "stuck_on_chassis"]
+__all__ = ["STALL_SPEED_MPS", "RunConfig", "RunRecord", "collect_run", "stuck_on_chassis"]
 
-STRAND_SPEED_MPS = 0.3
-"""Below this forward speed [m/s], with its chassis on the ground, a vehicle counts as
-stranded (:attr:`RunConfig.strand_reset_s`)."""
+STALL_SPEED_MPS = 0.3
+"""Below this forward speed [m/s] a vehicle is stalled: with its chassis on the ground, one step
+of being stranded (:attr:`RunConfig.strand_reset_s`); with the throttle open, part of the
+labelling's stall rule (:func:`scate_gym.collect.labelling.unsafe_steps`)."""
 
 
 @dataclass(frozen=True)
@@ -45,16 +46,16 @@ class RunConfig:
     explorer: ExplorerConfig = field(default_factory=ExplorerConfig)
     strand_reset_s: float | None = 5.0
     """A vehicle stranded this long (a chassis strike on every step, slower than
-    :data:`STRAND_SPEED_MPS`: high-centred on a bump, say, which backing up does not undo) is
+    :data:`STALL_SPEED_MPS`: high-centred on a bump, say, which backing up does not undo) is
     put down at a random free pose, as after a collision (event ``stranded``) [s]; ``None``:
     never, so that a stranded vehicle sits out the rest of its run. The contacts before it keep
     their labels; the labelling rule (``safe_positives``) decides about those."""
 
     def __post_init__(self) -> None:
         r = self.strand_reset_s
-        if r is not None and (isinstance(r, bool) or not isinstance(r, (int, float)) or r <= 0):
-            raise ValueError(f"strand_reset_s must be a number > 0 [s] or None, got {r!r}")
         if r is not None:
+            if isinstance(r, bool) or not isinstance(r, (int, float)) or r <= 0:
+                raise ValueError(f"strand_reset_s must be a number > 0 [s] or None, got {r!r}")
             object.__setattr__(self, "strand_reset_s", float(r))
         if self.duration_s <= 0 or self.scan_hz <= 0 or self.voxel_m <= 0:
             raise ValueError("duration_s, scan_hz and voxel_m must be > 0")
@@ -225,8 +226,8 @@ def collect_run(
 
 def stuck_on_chassis(state: VehicleState) -> bool:
     """Whether the chassis touches the terrain while the vehicle is slower than
-    :data:`STRAND_SPEED_MPS` (one step of being stranded)."""
-    return bool(state.chassis_strike) and abs(state.speed_mps) < STRAND_SPEED_MPS
+    :data:`STALL_SPEED_MPS` (one step of being stranded)."""
+    return bool(state.chassis_strike) and abs(state.speed_mps) < STALL_SPEED_MPS
 
 
 def _info(state: VehicleState) -> dict:

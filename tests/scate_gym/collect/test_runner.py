@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from scate_gym.collect.pipeline import CollectConfig
-from scate_gym.collect.runner import RunConfig, collect_run
+from scate_gym.collect.runner import STALL_SPEED_MPS, RunConfig, collect_run
 from scate_gym.lidar import LIDAR_PRESETS
 from scate_gym.terrain import generate
 from scate_gym.terrain_spec import load_scene
@@ -31,7 +31,7 @@ def test_strand_reset_is_in_the_manifest_config_only_when_on() -> None:
 
 def _longest_stranded_s(strike: np.ndarray, speed: np.ndarray, dt: float) -> float:
     longest = run = 0
-    for stuck in strike & (np.abs(speed) < 0.3):
+    for stuck in strike & (np.abs(speed) < STALL_SPEED_MPS):
         run = run + 1 if stuck else 0
         longest = max(longest, run)
     return longest * dt
