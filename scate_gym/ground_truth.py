@@ -64,6 +64,7 @@ import numpy as np
 from scipy.ndimage import grey_dilation, map_coordinates, maximum_filter, minimum_filter1d
 
 from scate_gym.limits import climb_limit_deg
+from scate_gym.ride import ride_deviation, ride_kernel
 from scate_gym.semantics import OBSTACLE_CLASSES
 from scate_gym.terrain_types import Terrain, bilinear
 from scate_gym.vehicle import VehicleSpec
@@ -86,6 +87,13 @@ _BLOCK_M = 0.3
 """Largest side of a chassis block whose highest vertex stands for it [m]."""
 _TILT_MARGIN_DEG = 10.0
 """``max_tilt_deg`` is the static tipping angle less this (bumps and turns add lateral load)."""
+STRIKE_MARGIN_M = 0.035
+"""What the ride model leaves out, kept between terrain and chassis on every vehicle [m]:
+tyre deflection under the load it transfers, wheel hop, the travel stops' impact. Set on the
+``tune`` and ``confirm`` grids of :mod:`scate_gym.ground_truth_check`; its ``holdout`` grid
+was driven after."""
+CROSSING_SPEED_MPS = 2.5
+"""The speed the label assumes for a pass [m/s]: the ride model's input rate."""
 
 
 class Reason(IntEnum):
@@ -120,13 +128,14 @@ class VehicleLimits:
         max_wheel_grade_deg: steepest ground one wheel can be pushed up by the others:
             ``atan(n_axles * tan(max_climb_deg))`` (an axle carries 1/n of the weight that the
             whole drive lifts on the climb limit) [deg].
-        strike_margin_m: terrain must stay this far below a chassis box's bottom: the dynamic
-            compression at crossing speed, half the compression travel [m].
+        strike_margin_m: terrain must stay this far below a chassis box's bottom in the driven
+            pose, besides what the ride model gives (:data:`STRIKE_MARGIN_M`) [m].
         compression_travel_m: suspension travel above the static position [m].
         wheel_radius_m: tyre radius [m].
         tyre_width_m: tyre width [m]; a wheel covers the cells within half of it.
         roof_m: top of the chassis above flat ground at rest [m]; obstacles wholly above it
             are passed under.
+        speed_mps: crossing speed of a pass (:mod:`scate_gym.ride`) [m/s].
     """
 
     max_climb_deg: float
@@ -137,6 +146,7 @@ class VehicleLimits:
     wheel_radius_m: float
     tyre_width_m: float
     roof_m: float
+    speed_mps: float = CROSSING_SPEED_MPS
 
     def __post_init__(self) -> None:
         for name in ("max_climb_deg", "max_tilt_deg", "max_wheel_grade_deg"):
@@ -147,7 +157,7 @@ class VehicleLimits:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name} must be a finite number >= 0 [m], got {value!r}")
-        for name in ("wheel_radius_m", "tyre_width_m", "roof_m"):
+        for name in ("wheel_radius_m", "tyre_width_m", "roof_m", "speed_mps"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"{name} must be a finite number > 0 [m], got {value!r}")
@@ -171,7 +181,7 @@ def vehicle_limits(spec: VehicleSpec, *, measure: bool = True) -> VehicleLimits:
         max_climb_deg=climb,
         max_tilt_deg=max(1.0, spec.static_tipping_angle_deg - _TILT_MARGIN_DEG),
         max_wheel_grade_deg=min(grade, 89.0),
-        strike_margin_m=0.5 * spec.suspension_travel_m[0],
+        strike_margin_m=STRIKE_MARGIN_M,
         compression_travel_m=spec.suspension_travel_m[0],
         wheel_radius_m=spec.wheel_radius_m,
         tyre_width_m=spec.wheel_width_m,
@@ -290,6 +300,7 @@ class _Body:
     blocks: list  # (u_m, v_m, bottom_m, size_key) per block
     slack: dict  # size_key -> (s_u, s_v) half block size [m]
     footprint: tuple[float, float]  # chassis rectangle (length, width) [m]
+    sign: float  # 1: facing (and driving) +u, -1: facing -u
 
 
 def _uncovered(
@@ -332,7 +343,7 @@ def _body(spec: VehicleSpec, sign: float) -> _Body:
                     blocks.append((sign * u, sign * v, bottom, key))
         lower.append((cx - 0.5 * sx, cx + 0.5 * sx, cy - 0.5 * sy, cy + 0.5 * sy))
     length, width = spec.chassis_size_m[0], spec.chassis_size_m[1]
-    return _Body(wheels, np.linalg.pinv(a), blocks, slack, (length, width))
+    return _Body(wheels, np.linalg.pinv(a), blocks, slack, (length, width), sign)
 
 
 def ground_truth(
@@ -372,6 +383,10 @@ def ground_truth(
     wsurf = _wheel_surface(h, cell, lim.wheel_radius_m)
     obstacles = obstacle_mask(terrain, lim.roof_m, 0.5 * lim.tyre_width_m)
     bodies = (_body(spec, 1.0), _body(spec, -1.0))
+    kernels = [
+        ride_kernel(spec, b.wheel_uv, speed_mps=lim.speed_mps, spacing_m=step * cell)
+        for b in bodies
+    ]
     reach = math.hypot(*spec.chassis_size_m[:2]) / 2.0 + lim.wheel_radius_m + 2.0 * cell
     margin = math.ceil(reach / cell) + step
     best = np.zeros((ny, nx), np.int8)
@@ -388,8 +403,8 @@ def ground_truth(
             "obstacle": turned.sample(obstacles, order=0),
         }
         del gu, gv
-        for body in bodies:
-            level, clear = _pose_levels(maps, body, lim, cell, margin, step)
+        for body, kernel in zip(bodies, kernels, strict=True):
+            level, clear = _pose_levels(maps, body, kernel, lim, cell, margin, step)
             spread = _wheel_spread(level, clear, maps["h"].shape, body, lim, cell, margin, step)
             np.maximum(best, turned.back(spread), out=best)
     full = len(_STAGES)
@@ -458,20 +473,32 @@ def _shift(
 
 
 def _pose_levels(
-    maps: dict, body: _Body, lim: VehicleLimits, cell: float, margin: int, step: int
+    maps: dict,
+    body: _Body,
+    kernel: np.ndarray,
+    lim: VehicleLimits,
+    cell: float,
+    margin: int,
+    step: int,
 ) -> np.ndarray:
-    """Per pose (every ``step``-th interior vertex of the turned grid, ``body`` facing +u): how
-    many of the geometric checks (the first four of ``_STAGES``) it passes in order (int8), and
-    whether its chassis is clear of obstacles (bool)."""
+    """Per pose (every ``step``-th interior vertex of the turned grid, ``body`` facing and
+    driving along ``body.sign`` u, its ride model's ``kernel``): how many of the geometric
+    checks (the first four of ``_STAGES``) it passes in order (int8), and whether its chassis
+    is clear of obstacles (bool)."""
     h = maps["h"]
     z = np.stack([_shift(maps["w"], u, v, cell, margin, step) for u, v in body.wheel_uv])
     pinv = body.pinv.astype(np.float32)
-    a0, a1, a2 = np.tensordot(pinv, z, axes=1)
+    s0, s1, s2 = np.tensordot(pinv, z, axes=1)  # the static plane
+    slope = np.hypot(s1, s2)
+    # the driven plane: each row is a straight pass, in driving order along body.sign u
+    order = slice(None, None, int(body.sign))
+    dev = ride_deviation(kernel, z[:, :, order], axis=-1)[:, :, order].astype(np.float32)
+    a0, a1, a2 = s0 + dev[0], s1 + dev[1], s2 + dev[2]
+    del dev, s0, s1, s2
     wu = body.wheel_uv.astype(np.float32)
     plane_w = a0[None] + wu[:, 0, None, None] * a1 + wu[:, 1, None, None] * a2
     lift = np.maximum(0.0, (z - plane_w).max(axis=0) - lim.compression_travel_m)
     del plane_w, z
-    slope = np.hypot(a1, a2)
     ok_tilt = slope <= math.tan(math.radians(lim.max_tilt_deg))
     ok_slope = slope <= math.tan(math.radians(lim.max_climb_deg))
     grade = np.max([_shift(maps["grade"], u, v, cell, margin, step) for u, v in body.wheel_uv], 0)
@@ -548,26 +575,42 @@ def pose_reasons(
     spec: VehicleSpec,
     poses: np.ndarray,
     limits: VehicleLimits | None = None,
+    *,
+    path: bool = False,
 ) -> np.ndarray:
     """(N,) int8 :class:`Reason` of each vehicle pose: 0 where it passes every check.
 
-    The same checks as :func:`ground_truth`, at arbitrary poses and without its block bound:
-    the wheel surface and its grade are read bilinearly at the wheels, the chassis boxes and
-    the obstacle rectangle are sampled every cell. A straight route is feasible when every
-    pose along it is (:mod:`scate_gym.ground_truth_check` labels its crossings so).
+    The same checks as :func:`ground_truth`, without its block bound: the wheel surface and
+    its grade are read bilinearly at the wheels, the chassis boxes and the obstacle rectangle
+    are sampled every cell. A straight route is feasible when every pose along it is
+    (:mod:`scate_gym.ground_truth_check` labels its crossings so).
 
     Args:
         terrain: the map.
         spec: the vehicle.
         poses: (N, 3) vehicle centre x, y [m] and heading [rad], world frame.
         limits: default :func:`vehicle_limits` (``spec``).
+        path: the poses are consecutive points of one path, evenly spaced (within 5 %), driven
+            in their order at ``limits.speed_mps`` from rest on the first pose's ground: the
+            chassis is checked in the body pose of the ride model (:mod:`scate_gym.ride`), as
+            :func:`ground_truth` checks its passes. Without it each pose is checked at rest.
 
     Raises:
-        ValueError: ``poses`` not (N, 3) finite numbers.
+        ValueError: ``poses`` not (N, 3) finite numbers; with ``path``, fewer than 2 poses or
+            spacings uneven or zero.
     """
     poses = np.asarray(poses, np.float64)
     if poses.ndim != 2 or poses.shape[1] != 3 or not np.isfinite(poses).all():
         raise ValueError(f"poses must be (N, 3) finite x [m], y [m], yaw [rad]; got {poses.shape}")
+    spacing = 0.0
+    if path:
+        gaps = np.hypot(*np.diff(poses[:, :2], axis=0).T)
+        if len(gaps) == 0 or gaps.min() <= 0.0 or gaps.max() > 1.05 * gaps.min():
+            raise ValueError(
+                "a path needs 2 or more poses evenly spaced (within 5 %), got spacings "
+                f"{gaps.min() if len(gaps) else 'none'}-{gaps.max() if len(gaps) else 'none'} m"
+            )
+        spacing = float(gaps.mean())
     lim = vehicle_limits(spec) if limits is None else limits
     h = np.asarray(terrain.heights_m, np.float64)
     cell = float(terrain.cell_size_m)
@@ -585,10 +628,13 @@ def pose_reasons(
     wx, wy = world(wheels[None, :, 0], wheels[None, :, 1])  # (N, W)
     z = bilinear(wsurf, x0, y0, cell, wx, wy)
     coef = z @ np.linalg.pinv(np.column_stack([np.ones(len(wheels)), wheels])).T  # (N, 3)
+    slope = np.hypot(coef[:, 1], coef[:, 2])
+    if path:
+        kernel = ride_kernel(spec, wheels, speed_mps=lim.speed_mps, spacing_m=spacing)
+        coef = coef + ride_deviation(kernel, z.T, axis=-1).T
     a0, a1, a2 = coef[:, 0], coef[:, 1], coef[:, 2]
     plane_w = a0[:, None] + a1[:, None] * wheels[:, 0] + a2[:, None] * wheels[:, 1]
     lift = np.maximum(0.0, (z - plane_w).max(axis=1) - lim.compression_travel_m)
-    slope = np.hypot(a1, a2)
     ok_tilt = slope <= math.tan(math.radians(lim.max_tilt_deg))
     ok_slope = slope <= math.tan(math.radians(lim.max_climb_deg))
     grade = bilinear(grade_map, x0, y0, cell, wx, wy).max(axis=1)

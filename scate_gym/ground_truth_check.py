@@ -12,17 +12,20 @@ it *succeeds* when the vehicle's centre reaches the far side (the feature's far 
 the vehicle's length plus 1 m).
 
 Label: the crossing is *traversable* iff every pose of it (the vehicle centre every cell
-from the start to the far side, heading 0) passes :func:`scate_gym.ground_truth.pose_reasons`,
-the checks the cell label of :func:`scate_gym.ground_truth.ground_truth` is built from. The
+from the start to the far side, heading 0) passes :func:`scate_gym.ground_truth.pose_reasons`
+as one path driven at the crossing speed (``path=True``: the chassis in the ride model's
+driven pose), the checks the cell label of :func:`scate_gym.ground_truth.ground_truth` is
+built from. The
 cell reduction (every vertex under the wheels' straight tracks ``traversable``,
 :func:`track_label`) is recorded too; it cannot see a bump between the tracks, which strikes
 the chassis with no wheel touching it, so it is not the figure of agreement.
 
-Two fixed grids of feature sizes (:data:`GRIDS`): ``tune`` (the criterion's constants were set
-on it) and ``confirm`` (other sizes and seeds, read only after; its agreement is the figure
-that counts). Every size runs from clearly easy to clearly impossible for the shipped vehicles.
+Three fixed grids of feature sizes (:data:`GRIDS`): ``tune`` and ``confirm`` (the label's
+constants were set on them) and ``holdout`` (other sizes and seed, driven after they were
+fixed; its agreement is the figure that counts). Every size runs from clearly easy to clearly
+impossible for the shipped vehicles.
 
-``python -m scate_gym.ground_truth_check [--vehicle V ...] [--grid tune confirm] [--jobs N]
+``python -m scate_gym.ground_truth_check [--vehicle V ...] [--grid tune confirm holdout] [--jobs N]
 [--json FILE] [--out DIR] [--outcomes FILE ...]`` runs the trials and writes the agreement
 tables; ``--outcomes`` reuses the driving outcomes of earlier ``--json`` files (they do not
 depend on the label) and labels every trial afresh.
@@ -39,7 +42,7 @@ import sys
 import time
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -268,7 +271,7 @@ def trial_label(
     cell = terrain.cell_size_m
     x = np.arange(terrain.start.x_m, terrain.goal.x_m + 0.5 * cell, cell)
     poses = np.column_stack([x, np.zeros_like(x), np.zeros_like(x)])
-    reasons = pose_reasons(terrain, spec, poses, limits)
+    reasons = pose_reasons(terrain, spec, poses, limits, path=True)
     bad = reasons != 0
     return not bad.any(), int(bad.sum()), tuple(sorted({int(r) for r in reasons[bad]}))
 
@@ -307,8 +310,9 @@ def run_trial(
     t0 = time.perf_counter()
     spec = load_vehicle(vehicle)
     terrain = trial_terrain(feature, spec)
-    label, blocking, reasons = trial_label(terrain, spec)
-    track, _, _ = track_label(terrain, spec)
+    limits = replace(vehicle_limits(spec), speed_mps=speed_mps)
+    label, blocking, reasons = trial_label(terrain, spec, limits)
+    track, _, _ = track_label(terrain, spec, limits)
     if outcome is not None:
         ok, end = bool(outcome["succeeded"]), outcome["end"]
         best, t = float(outcome["progress_m"]), float(outcome["time_s"])
@@ -357,6 +361,15 @@ GRIDS: dict[str, dict] = {
         "slope": ((1.0,), (11.0, 17.0, 23.0, 29.0)),
         "rough": ((0.075, 0.125, 0.175, 0.225), (3.0,)),
         "rough_feature_m": 0.8,
+    },
+    "holdout": {
+        "seed": 2,
+        "bump": ((0.14, 0.29, 0.44, 0.59), (1.3,)),
+        "ridge": ((0.125, 0.225, 0.325, 0.425), (0.65,)),
+        "pothole": ((0.14, 0.29), (0.75, 1.3)),
+        "slope": ((1.1,), (9.5, 15.5, 21.5, 27.5)),
+        "rough": ((0.06, 0.11, 0.16, 0.21), (3.5,)),
+        "rough_feature_m": 0.65,
     },
 }
 """Feature sizes of each grid: bumps of 3 shapes and ridges of 2 at each height [m] and radius
@@ -562,7 +575,9 @@ def main(argv: list[str] | None = None) -> int:
             "command": ["python", "-m", "scate_gym.ground_truth_check", *argv],
             "version": __version__,
             "wall_s": wall,
-            "limits": {s.name: asdict(vehicle_limits(s)) for s in specs},
+            "limits": {
+                s.name: asdict(replace(vehicle_limits(s), speed_mps=args.speed_mps)) for s in specs
+            },
             "tables": tables,
             "trials": {g: [asdict(r) for r in rs] for g, rs in results.items()},
         }

@@ -63,7 +63,7 @@ __all__ = [
 ROUTE_RULE = "route-v2"
 """Version of the route rule; part of the cache key, so a changed rule never reads old answers."""
 
-LABELS = "ground_truth"
+LABELS = "ground_truth+ride"
 """What the route runs over (:func:`scate_gym.ground_truth.ground_truth`); part of the cache key."""
 
 _EIGHT = np.ones((3, 3), bool)
