@@ -20,7 +20,9 @@ stands on the cell. Poses put the vehicle centre on every
 3. ``STEP`` -- under every wheel the wheel-centre surface is at most ``max_wheel_grade_deg``
    steep (a wheel pushed by the others up a bump's flank or out of a pothole).
 4. ``CHASSIS`` -- no terrain under a chassis collision box reaches within ``strike_margin_m``
-   of the box's bottom.
+   of the box's bottom, with the body in its *driven* pose: the static plane below plus the
+   deviation of a linear ride model (:mod:`scate_gym.ride`) driven along the pass at
+   ``speed_mps``, which heaves the body down after ridges, into potholes and at ramp feet.
 5. ``OBSTACLE`` -- the chassis footprint overlaps no obstacle (cells inside an obstacle's
    footprint are ``OBSTACLE`` too).
 
@@ -33,7 +35,10 @@ The formulas, with ``h`` the vertex heights [m] and ``r`` the wheel radius [m]:
   squares fit through the wheels' body offsets and contact heights ``w`` -- the rest position of
   equal springs. A wheel more than the compression travel above the plane lifts the chassis by
   the excess: ``lift = max(0, max_w(w_w - plane_w) - travel_compression)``.
-- tilt ``= atan(hypot(a1, a2))``; checks 1 and 2 compare it with the limits.
+- the driven plane: ``(a0, a1, a2)`` plus :func:`scate_gym.ride.ride_deviation` of the wheel
+  heights along the pass, in the direction the body faces; ``lift`` and the chassis check use
+  it, the tilt checks the static plane.
+- tilt ``= atan(hypot(a1, a2))`` of the static plane; checks 1 and 2 compare it with the limits.
 - wheel grade ``= atan(|grad w|)`` at each wheel; check 3.
 - chassis: each collision box of :attr:`~scate_gym.vehicle.VehicleSpec.chassis_collision_boxes_m`
   has its bottom ``c_box`` above the plane at rest (ground clearance for the underbody, higher
