@@ -15,20 +15,20 @@ Label: the crossing is *traversable* iff every pose of it (the vehicle centre ev
 from the start to the far side, heading 0) passes :func:`scate_gym.ground_truth.pose_reasons`
 as one path driven at the crossing speed (``path=True``: the chassis in the ride model's
 driven pose), the checks the cell label of :func:`scate_gym.ground_truth.ground_truth` is
-built from. The
-cell reduction (every vertex under the wheels' straight tracks ``traversable``,
-:func:`track_label`) is recorded too; it cannot see a bump between the tracks, which strikes
-the chassis with no wheel touching it, so it is not the figure of agreement.
+built from. The cell reduction (every vertex under the wheels' straight tracks
+``traversable``, :func:`track_label`) is recorded too; it cannot see a bump between the
+tracks, which strikes the chassis with no wheel touching it, so it is not the figure of
+agreement.
 
 Three fixed grids of feature sizes (:data:`GRIDS`): ``tune`` and ``confirm`` (the label's
 constants were set on them) and ``holdout`` (other sizes and seed, driven after they were
 fixed; its agreement is the figure that counts). Every size runs from clearly easy to clearly
 impossible for the shipped vehicles.
 
-``python -m scate_gym.ground_truth_check [--vehicle V ...] [--grid tune confirm holdout] [--jobs N]
-[--json FILE] [--out DIR] [--outcomes FILE ...]`` runs the trials and writes the agreement
-tables; ``--outcomes`` reuses the driving outcomes of earlier ``--json`` files (they do not
-depend on the label) and labels every trial afresh.
+``python -m scate_gym.ground_truth_check [--vehicle V ...] [--grid tune confirm holdout]
+[--jobs N] [--json FILE] [--out DIR] [--outcomes FILE ...]`` runs the trials and writes the
+agreement tables; ``--outcomes`` reuses the driving outcomes of earlier ``--json`` files (they
+do not depend on the label) and labels every trial afresh.
 """
 
 from __future__ import annotations
