@@ -497,7 +497,7 @@ def _pose_levels(
     slope = np.hypot(s1, s2)
     # the driven plane: each row is a straight pass, in driving order along body.sign u
     order = slice(None, None, int(body.sign))
-    dev = ride_deviation(kernel, z[:, :, order], axis=-1)[:, :, order].astype(np.float32)
+    dev = ride_deviation(kernel, z[:, :, order], axis=-1)[:, :, order]
     a0, a1, a2 = s0 + dev[0], s1 + dev[1], s2 + dev[2]
     del dev, s0, s1, s2
     wu = body.wheel_uv.astype(np.float32)
@@ -609,11 +609,13 @@ def pose_reasons(
         raise ValueError(f"poses must be (N, 3) finite x [m], y [m], yaw [rad]; got {poses.shape}")
     spacing = 0.0
     if path:
+        if len(poses) < 2:
+            raise ValueError(f"a path needs 2 or more poses, got {len(poses)}")
         gaps = np.hypot(*np.diff(poses[:, :2], axis=0).T)
-        if len(gaps) == 0 or gaps.min() <= 0.0 or gaps.max() > 1.05 * gaps.min():
+        if gaps.min() <= 0.0 or gaps.max() > 1.05 * gaps.min():
             raise ValueError(
-                "a path needs 2 or more poses evenly spaced (within 5 %), got spacings "
-                f"{gaps.min() if len(gaps) else 'none'}-{gaps.max() if len(gaps) else 'none'} m"
+                "a path's poses must be evenly spaced (within 5 %), got spacings "
+                f"{gaps.min():.4g}-{gaps.max():.4g} m"
             )
         spacing = float(gaps.mean())
     lim = vehicle_limits(spec) if limits is None else limits

@@ -5,9 +5,10 @@ contact heights, the rest position of equal springs. Driven at speed over a ridg
 pothole or onto a ramp, the sprung body lags and overshoots that plane and the chassis comes
 down closer to the ground than at rest. This module gives that deviation for a straight pass.
 
-The model: the chassis a rigid body of the spec's sprung mass and inertia (the URDF's, a box
-unless the spec gives one) on one spring-damper per wheel (the suspension in series with the
-tyre's radial spring, the suspension's damping), heave, pitch and roll about the wheels'
+The model: the chassis a rigid body of the spec's sprung mass and inertia
+(:attr:`~scate_gym.vehicle.VehicleSpec.sprung_inertia_kgm2`, the URDF's) on one spring-damper
+per wheel (the suspension in series with the tyre's radial spring, the suspension's damping),
+heave, pitch and roll about the wheels'
 centroid (where the spec puts the centre of mass), small angles, no wheel mass, no travel
 stops (:mod:`scate_gym.ground_truth` lifts the body where a wheel tops out its travel). With
 ``Phi`` the (W, 3) rows ``(1, u_w, v_w)`` of the wheel offsets from the centroid and ``y`` the
@@ -35,21 +36,11 @@ from scipy.ndimage import correlate1d
 
 from scate_gym.vehicle import VehicleSpec
 
-__all__ = ["RIDE_MEMORY_S", "body_inertia_kgm2", "ride_deviation", "ride_kernel"]
+__all__ = ["RIDE_MEMORY_S", "ride_deviation", "ride_kernel"]
 
 RIDE_MEMORY_S = 3.0
 """How long a wheel input is remembered [s]: the shipped vehicles' ride modes (damping ratios
 0.3-0.35 at 1.1-1.3 Hz) decay to under 2 % of their amplitude in it."""
-
-
-def body_inertia_kgm2(spec: VehicleSpec) -> tuple[float, float, float]:
-    """The chassis link's principal inertia (Ixx roll, Iyy pitch, Izz yaw) [kg m^2]: the
-    spec's ``chassis_inertia_kgm2`` or a uniform box of its sprung mass, as the URDF has it."""
-    if spec.chassis_inertia_kgm2:
-        return tuple(float(i) for i in spec.chassis_inertia_kgm2)
-    m = spec.sprung_mass_kg
-    x, y, z = spec.chassis_size_m
-    return (m * (y * y + z * z) / 12.0, m * (x * x + z * z) / 12.0, m * (x * x + y * y) / 12.0)
 
 
 def ride_kernel(
@@ -94,7 +85,7 @@ def ride_kernel(
     k_s, k_t = spec.suspension_stiffness_n_per_m, spec.tire_stiffness_n_per_m
     k = k_s * k_t / (k_s + k_t)
     c = spec.suspension_damping_ns_per_m
-    ixx, iyy, _ = body_inertia_kgm2(spec)
+    ixx, iyy, _ = spec.sprung_inertia_kgm2
     m_inv = np.diag([1.0 / spec.sprung_mass_kg, 1.0 / iyy, 1.0 / ixx])
     ptp = phi.T @ phi
     a = np.zeros((6, 6))

@@ -44,7 +44,7 @@ def vehicle_urdf(spec: VehicleSpec) -> str:
     """URDF text of ``spec``: chassis box plus, per wheel, suspension, steering and spin joints."""
     length, width, height = spec.chassis_size_m
     m_c = spec.sprung_mass_kg
-    inertia = spec.chassis_inertia_kgm2 or _box_inertia(m_c, length, width, height)
+    inertia = spec.sprung_inertia_kgm2
     r, w = spec.wheel_radius_m, spec.wheel_width_m
     rgba = " ".join(f"{c:g}" for c in spec.color_rgba)
     parts = [

@@ -145,6 +145,16 @@ class VehicleSpec:
         return self.mass_kg - self.num_wheels * self.wheel_mass_kg
 
     @property
+    def sprung_inertia_kgm2(self) -> tuple[float, float, float]:
+        """The chassis link's principal inertia (ixx roll, iyy pitch, izz yaw) about its centre
+        of mass [kg m^2]: ``chassis_inertia_kgm2``, or a uniform box of the sprung mass and the
+        chassis size (what the URDF gets)."""
+        if self.chassis_inertia_kgm2 is not None:
+            return tuple(float(i) for i in self.chassis_inertia_kgm2)
+        m, (x, y, z) = self.sprung_mass_kg, self.chassis_size_m
+        return (m * (y * y + z * z) / 12.0, m * (x * x + z * z) / 12.0, m * (x * x + y * y) / 12.0)
+
+    @property
     def chassis_center_height_m(self) -> float:
         """Height of the chassis box centre above flat ground at rest [m]."""
         return self.ground_clearance_m + 0.5 * self.chassis_size_m[2]

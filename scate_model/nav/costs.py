@@ -346,13 +346,7 @@ def vehicle_inertia_kgm2(spec: VehicleSpec) -> tuple[float, float]:
     """Roll and pitch inertia about the whole vehicle's centre of mass [kg m^2]: the chassis
     (``chassis_inertia_kgm2`` or a uniform box of the sprung mass) plus each wheel's unsprung
     mass at its position."""
-    length, width, height = spec.chassis_size_m
-    if spec.chassis_inertia_kgm2 is not None:
-        ixx, iyy = spec.chassis_inertia_kgm2[0], spec.chassis_inertia_kgm2[1]
-    else:
-        m = spec.sprung_mass_kg
-        ixx = m * (width**2 + height**2) / 12.0
-        iyy = m * (length**2 + height**2) / 12.0
+    ixx, iyy, _ = spec.sprung_inertia_kgm2
     wheels = np.asarray(spec.wheel_positions_m)
     ixx += spec.wheel_mass_kg * float(np.sum(wheels[:, 1] ** 2))
     iyy += spec.wheel_mass_kg * float(np.sum((wheels[:, 0] - spec.com_x_m) ** 2))
